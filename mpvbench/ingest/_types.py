@@ -54,13 +54,18 @@ class Chunk:
     rows_joined : int
         Raw rows accepted without a reading of their own, because their values were joined onto
         readings of another file (the MPVBench ``t_celsius`` cells). Accounting per chunk:
-        ``rows_read == len(readings) + rows_joined + len(rejects)``.
+        ``rows_read == len(readings) + rows_joined + len(rejects) + rows_skipped``.
+    rows_skipped : int
+        Raw rows that the reader recognises as not-data and skips by a documented rule (a
+        Tasmota ``STATE`` or ``LWT`` message, a Shelly event without power): counted, not
+        quarantined as faults.
     """
 
     readings: pd.DataFrame
     rejects: pd.DataFrame
     rows_read: int
     rows_joined: int = 0
+    rows_skipped: int = 0
 
 
 Reader = Callable[[Path, ReadContext], Iterator[Chunk]]
