@@ -100,3 +100,42 @@ SYSTEMS = pa.schema(
         ),  # '; '-separated contradictions found in the metadata
     ]
 )
+
+#: Flagged periods of the quality checks (merged intervals of each check's mask).
+FLAGS = pa.schema(
+    [
+        pa.field("system_id", pa.string(), nullable=False),
+        pa.field("start", UTC_TS, nullable=False),  # first flagged reading
+        pa.field("end", UTC_TS, nullable=False),  # last flagged reading (inclusive)
+        pa.field("check", pa.string(), nullable=False),  # outage, stuck, spike, ...
+        pa.field("severity", pa.string(), nullable=False),  # error | warning
+        pa.field("detail", pa.string()),
+        pa.field("n_readings", pa.int64(), nullable=False),  # flagged readings in the period
+        pa.field("validation_id", pa.string(), nullable=False),
+    ]
+)
+
+#: Resampled, gap-filled profiles (one row per system and interval start).
+PROFILES = pa.schema(
+    [
+        pa.field("system_id", pa.string(), nullable=False),
+        pa.field("ts", UTC_TS, nullable=False),  # interval start
+        pa.field("p_w", pa.float64()),  # mean AC power over the interval [W]; null where missing
+        pa.field("e_wh", pa.float64()),  # energy in the interval [Wh]; null where missing
+        pa.field("source", pa.string(), nullable=False),  # measured|interpolated|modelled|missing
+        pa.field("coverage", pa.float64(), nullable=False),  # share of the interval with readings
+        pa.field("fill_reason", pa.string()),  # the flag (check) or gap that caused a fill
+        pa.field("profile_id", pa.string(), nullable=False),  # the build that wrote the row
+    ]
+)
+
+#: Every table of the store, by name (the store's views carry these names and columns).
+TABLES: dict[str, pa.Schema] = {
+    "readings": READINGS,
+    "systems": SYSTEMS,
+    "quarantine": QUARANTINE,
+    "duplicates": DUPLICATES,
+    "ingests": INGESTS,
+    "flags": FLAGS,
+    "profiles": PROFILES,
+}
