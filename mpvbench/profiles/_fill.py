@@ -1,0 +1,390 @@
+"""Gap filling of one system's resampled intervals.
+
+An interval is ``measured`` when readings cover all of it. Every other interval (a gap: no
+readings, readings too far apart, or flagged readings) is filled, in this order:
+
+1. **Night**: where the clear-sky potential is zero the sun is down: 0 W (``modelled``).
+2. **Short gaps** (a run of at most ``SHORT_GAP_S``): ``interpolated`` — the clear-sky index
+   ``k = p_w / potential`` interpolated linearly between the measured intervals on either side
+   and multiplied by the potential (where a neighbour has too little potential for a stable
+   index, the power itself is interpolated).
+3. **Same-site systems**: for each interval, ``potential x k_sibling x c``, with ``k_sibling`` the
+   clear-sky index of a system at the same site measured in that interval, and ``c`` a
+   calibration of this system against that one (per hour of the day, ratio of energies over the
+   intervals both measured within ``CALIBRATION_DAYS`` of the gap, shrunk towards the all-day
+   ratio); among several siblings the one that reproduced this system best over the calibration
+   window is used first (``modelled``). Whole days and weeks are filled this way.
+4. **The system's own measurements around the gap**: ``potential x K(hour)``, with ``K`` the
+   ratio of measured to potential energy per hour of the day over the measured intervals
+   within ``SELF_WINDOW_DAYS`` of the gap, days weighted by ``exp(-distance / SELF_DECAY_DAYS)``
+   and scaled to the weighted median day (:func:`_self_ratio`) (``modelled``) — for runs without a sibling of at most
+   ``MAX_SELF_FILL_S`` (3 days, night included); longer runs stay ``missing`` (rdtools'
+   convention: a gap longer than the maximum is not filled at all, rather than partly).
+
+Intervals in periods flagged ``not_commissioned`` or ``decommissioned`` are not filled (the system
+did not exist): ``missing``, at any length. A partly covered interval keeps its measured energy
+and is completed by the fill for its uncovered share (its source is the fill's); if no fill is
+possible and readings cover at least half of it, its own mean power completes it
+(``interpolated``). Fills are clipped to ``[0, ceiling]``, the ceiling being the inverter rating
+``ac_power_w`` or the highest measured interval mean where that is higher (hand-written
+metadata is sometimes copied from another system).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "SHORT_GAP_S",
+    "MAX_SELF_FILL_S",
+    "CALIBRATION_DAYS",
+    "SELF_WINDOW_DAYS",
+    "K_POTENTIAL_MIN",
+    "Sibling",
+    "FillResult",
+    "fill_gaps",
+]
+
+#: longest run of intervals filled by interpolation [s]
+SHORT_GAP_S = 3600.0
+#: longest run without a same-site system filled from the system's own measurements [s]
+MAX_SELF_FILL_S = 3 * 86400.0
+#: half-width of the window over which a system is calibrated against a sibling [days]
+CALIBRATION_DAYS = 14
+#: half-width of the window of own measurements used for a fill without sibling [days]
+SELF_WINDOW_DAYS = 7
+#: a clear-sky index needs at least this share of the inverter rating as potential [-]
+K_POTENTIAL_MIN = 0.03
+#: prior weight (in intervals) of the all-day ratio in a per-hour ratio [-]
+SHRINK_INTERVALS = 8.0
+#: calibration days whose ratio is more than this factor from the median day's are left out [-]
+DAY_RATIO_FACTOR = 3.0
+#: calibration days with less output than this share of their reference are left out [-]
+MIN_DAY_RATIO = 0.05
+#: e-folding distance of the weight of a day in a fill from own measurements [days]
+SELF_DECAY_DAYS = 1.5
+#: clear-sky indices are limited to this (cloud enhancement) [-]
+K_MAX = 1.6
+#: share of an interval that its own readings must cover to complete it from its own mean [-]
+OWN_MEAN_MIN_COVERAGE = 0.5
+
+MEASURED, INTERPOLATED, MODELLED, MISSING = "measured", "interpolated", "modelled", "missing"
+
+
+@dataclass
+class Sibling:
+    """A system at the same site, on the same intervals.
+
+    Attributes
+    ----------
+    system_id : str
+    p_w : array
+        Its mean power in intervals it fully measured [W], NaN elsewhere.
+    potential_w : array
+        Its clear-sky potential [W].
+    ac_power_w : float
+        Its inverter rating [W].
+    """
+
+    system_id: str
+    p_w: np.ndarray
+    potential_w: np.ndarray
+    ac_power_w: float
+
+    def k(self) -> np.ndarray:
+        """Clear-sky index where it is stable, NaN elsewhere [-]."""
+        ok = self.potential_w >= K_POTENTIAL_MIN * self.ac_power_w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            k = np.where(ok, self.p_w / self.potential_w, np.nan)
+        return np.clip(k, 0.0, K_MAX)
+
+
+@dataclass
+class FillResult:
+    """Filled intervals of one system.
+
+    Attributes
+    ----------
+    p_w, e_wh : arrays
+        Mean power [W] and energy [Wh] of each interval, NaN where missing.
+    source : array of str
+        measured | interpolated | modelled | missing.
+    sibling : array of str
+        The same-site system whose index filled the interval ("" otherwise).
+    """
+
+    p_w: np.ndarray
+    e_wh: np.ndarray
+    source: np.ndarray
+    sibling: np.ndarray
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """Half-open index ranges of the True runs of a boolean array."""
+    if not mask.any():
+        return []
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
+
+
+def _hour_ratio(
+    num: np.ndarray,
+    den: np.ndarray,
+    hour: np.ndarray,
+    day: np.ndarray,
+    use: np.ndarray,
+    weight: np.ndarray | None = None,
+    outlier_factor: float | None = DAY_RATIO_FACTOR,
+) -> np.ndarray | None:
+    """Ratio of sums per hour of the day, shrunk towards the all-day ratio; None without data.
+
+    Days with next to no output for their potential (ratio below ``MIN_DAY_RATIO``: an unflagged
+    outage, or snow) and, with ``outlier_factor`` (calibration against a sibling, whose ratio
+    should be steady), days whose ratio is further than that factor from the median day's are
+    left out first, so that the calibration describes the system while it works.
+    """
+    if not use.any():
+        return None
+    d_num = pd.Series(num[use]).groupby(day[use]).sum()
+    d_den = pd.Series(den[use]).groupby(day[use]).sum()
+    ok = d_den > 0
+    if not ok.any():
+        return None
+    d_ratio = d_num[ok] / d_den[ok]
+    d_ratio = d_ratio[d_ratio >= MIN_DAY_RATIO]
+    if d_ratio.empty:
+        return None
+    keep_days = d_ratio.index
+    if outlier_factor is not None:
+        med = float(d_ratio.median())
+        keep = (d_ratio >= med / outlier_factor) & (d_ratio <= med * outlier_factor)
+        keep_days = d_ratio.index[keep]
+    use = use & np.isin(day, np.asarray(keep_days))
+    if den[use].sum() <= 0:
+        return None
+    if weight is not None:
+        num, den = num * weight, den * weight
+    overall = num[use].sum() / den[use].sum()
+    num_h = np.bincount(hour[use], weights=num[use], minlength=24)
+    den_h = np.bincount(hour[use], weights=den[use], minlength=24)
+    w = SHRINK_INTERVALS * den[use].mean()
+    return (num_h + w * overall) / (den_h + w)
+
+
+def _self_ratio(
+    num: np.ndarray,
+    den: np.ndarray,
+    hour: np.ndarray,
+    day: np.ndarray,
+    use: np.ndarray,
+    weight: np.ndarray,
+) -> np.ndarray | None:
+    """Per-hour ratio for a fill from the system's own measurements (step 4).
+
+    The shape over the day is the weighted per-hour ratio of sums (:func:`_hour_ratio`); its
+    level is the weighted median of the daily ratios rather than their mean: daily yields are
+    skewed (a few bright days among many dull ones), and the median day is the better guess for
+    a day nobody saw — on the real release it lowers both the daily error and the energy bias.
+    """
+    shape = _hour_ratio(num, den, hour, day, use, weight, None)
+    if shape is None:
+        return None
+    d_num = pd.Series(num[use]).groupby(day[use]).sum()
+    d_den = pd.Series(den[use]).groupby(day[use]).sum()
+    d_w = pd.Series(weight[use]).groupby(day[use]).mean()
+    ok = (d_den > 0) & (d_num >= MIN_DAY_RATIO * d_den)
+    if not ok.any():
+        return None
+    ratio = (d_num[ok] / d_den[ok]).to_numpy()
+    w = d_w[ok].to_numpy()
+    order = np.argsort(ratio, kind="stable")
+    cum = np.cumsum(w[order])
+    median = float(ratio[order][min(np.searchsorted(cum, 0.5 * cum[-1]), len(order) - 1)])
+    overall = float((num[use] * weight[use]).sum() / (den[use] * weight[use]).sum())
+    return shape * (median / overall) if overall > 0 else None
+
+
+def fill_gaps(
+    e_meas_wh: np.ndarray,
+    covered_s: np.ndarray,
+    potential_w: np.ndarray | None,
+    *,
+    resolution_s: float,
+    starts: pd.DatetimeIndex,
+    ac_power_w: float,
+    excluded: np.ndarray | None = None,
+    siblings: list[Sibling] | None = None,
+    fill: bool = True,
+) -> FillResult:
+    """Fill the gaps of one system (module docstring).
+
+    Parameters
+    ----------
+    e_meas_wh, covered_s : arrays
+        Measured energy [Wh] and covered time [s] of each interval (:func:`resample_spans`).
+    potential_w : array or None
+        Clear-sky potential [W]; None: no modelled fills (only interpolation of short gaps).
+    resolution_s : float
+        Interval length [s].
+    starts : DatetimeIndex
+        Interval starts (tz-aware), for the per-hour and per-day ratios.
+    ac_power_w : float
+        Inverter rating [W].
+    excluded : array of bool, optional
+        Intervals never filled (not commissioned, decommissioned).
+    siblings : list of Sibling, optional
+        Systems at the same site on the same intervals.
+    fill : bool
+        False: no filling at all (every interval not fully measured is missing).
+    """
+    n = len(e_meas_wh)
+    starts = pd.DatetimeIndex(starts).tz_convert("UTC")
+    hour = np.asarray(starts.hour, dtype=np.int64)
+    day = starts.asi8 // (86400 * 10**9)
+    res_h = resolution_s / 3600.0
+    cov = np.clip(covered_s / resolution_s, 0.0, 1.0)
+    full = covered_s >= resolution_s - 1e-6
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p_cov = np.where(covered_s > 0, e_meas_wh / (covered_s / 3600.0), np.nan)
+    p_full = np.where(full, p_cov, np.nan)
+    source = np.full(n, MISSING, dtype=object)
+    source[full] = MEASURED
+    sib_used = np.full(n, "", dtype=object)
+    fp = np.full(n, np.nan)  # fill power for the uncovered share [W]
+    excluded = np.zeros(n, bool) if excluded is None else np.asarray(excluded, bool)
+    need = ~full & ~excluded
+    if fill and need.any():
+        pot = np.zeros(n) if potential_w is None else np.asarray(potential_w, dtype=float)
+        have_pot = potential_w is not None
+        stable = pot >= K_POTENTIAL_MIN * ac_power_w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            k_self = np.clip(np.where(stable, p_full / pot, np.nan), 0.0, K_MAX)
+        # 1. nights
+        if have_pot:
+            night = need & (pot <= 0.0)
+            fp[night] = 0.0
+            source[night] = MODELLED
+        # 2. short gaps
+        max_short = int(SHORT_GAP_S // resolution_s)
+        per_day = int(86400 // resolution_s)
+        long_need = np.zeros(n, bool)
+        for a, b in _runs(need):
+            if b - a > max_short:
+                long_need[a:b] = True
+                continue
+            day = np.arange(a, b)[np.isnan(fp[a:b])]
+            if len(day) == 0:
+                continue
+            before, after = a - 1, b
+            kb = k_self[before] if before >= 0 else np.nan
+            ka = k_self[after] if after < n else np.nan
+            pb = p_full[before] if before >= 0 else np.nan
+            pa = p_full[after] if after < n else np.nan
+            x = (day - before) / (after - before)
+            if have_pot and np.isfinite(kb) and np.isfinite(ka):
+                fp[day] = (kb + (ka - kb) * x) * pot[day]
+            elif have_pot and (np.isfinite(kb) or np.isfinite(ka)) and stable[day].all():
+                fp[day] = (kb if np.isfinite(kb) else ka) * pot[day]
+            elif np.isfinite(pb) and np.isfinite(pa):
+                fp[day] = pb + (pa - pb) * x
+            elif np.isfinite(pb) or np.isfinite(pa):
+                fp[day] = pb if np.isfinite(pb) else pa
+            else:
+                long_need[day] = True
+                continue
+            source[day] = INTERPOLATED
+        if have_pot:
+            todo = long_need & np.isnan(fp)
+            # 3. same-site systems
+            if siblings and todo.any():
+                _fill_from_siblings(
+                    todo, fp, source, sib_used, p_full, pot, stable, hour, day, siblings, per_day
+                )
+            # 4. the system's own measurements
+            todo = long_need & np.isnan(fp)
+            max_self = int(MAX_SELF_FILL_S // resolution_s)
+            # a run without sibling is bounded by measured (or sibling-filled) intervals;
+            # its nights are part of it
+            unbounded = (~full) & (~excluded) & ((source == MISSING) | (pot <= 0.0))
+            unbounded &= sib_used == ""
+            for a, b in _runs(unbounded):
+                idx = np.arange(a, b)[todo[a:b]]
+                if len(idx) == 0 or b - a > max_self:
+                    continue
+                lo, hi = (
+                    max(0, a - SELF_WINDOW_DAYS * per_day),
+                    min(n, b + SELF_WINDOW_DAYS * per_day),
+                )
+                win = np.arange(lo, hi)
+                use = np.isfinite(k_self[win]) & stable[win]
+                # nearer days weigh more: weather spells last a few days
+                dist_d = np.maximum(a - win, win - (b - 1)).clip(min=0) / per_day
+                weight = np.exp(-dist_d / SELF_DECAY_DAYS)
+                ratio = _self_ratio(
+                    np.nan_to_num(p_full[win]), pot[win], hour[win], day[win], use, weight
+                )
+                if ratio is None:
+                    continue
+                fp[idx] = ratio[hour[idx]] * pot[idx]
+                source[idx] = MODELLED
+    # the ceiling: the rating, or the highest measured mean where the metadata understates it
+    ceiling = max(ac_power_w, float(np.nanmax(p_full, initial=0.0)))
+    fp = np.clip(fp, 0.0, ceiling)
+    if fill:  # partly covered intervals without a fill: complete them from their own mean
+        own = need & np.isnan(fp) & (cov >= OWN_MEAN_MIN_COVERAGE) & np.isfinite(p_cov)
+        fp[own] = p_cov[own]
+        source[own] = INTERPOLATED
+    e = np.where(full, e_meas_wh, np.nan)
+    filled = ~full & np.isfinite(fp)
+    e[filled] = e_meas_wh[filled] + fp[filled] * (1.0 - cov[filled]) * res_h
+    source[~full & ~filled] = MISSING
+    p = e / res_h
+    return FillResult(p_w=p, e_wh=e, source=source.astype(str), sibling=sib_used.astype(str))
+
+
+def _fill_from_siblings(
+    todo: np.ndarray,
+    fp: np.ndarray,
+    source: np.ndarray,
+    sib_used: np.ndarray,
+    p_full: np.ndarray,
+    pot: np.ndarray,
+    stable: np.ndarray,
+    hour: np.ndarray,
+    day: np.ndarray,
+    siblings: list[Sibling],
+    per_day: int,
+) -> None:
+    """Step 3 of the module docstring, in place, one run of ``todo`` at a time."""
+    n = len(todo)
+    ks = [s.k() for s in siblings]
+    for a, b in _runs(todo):
+        lo, hi = max(0, a - CALIBRATION_DAYS * per_day), min(n, b + CALIBRATION_DAYS * per_day)
+        win = np.arange(lo, hi)
+        ranked = []
+        for s, k in zip(siblings, ks):
+            est = k[win] * pot[win]
+            use = np.isfinite(est) & np.isfinite(p_full[win]) & stable[win]
+            ratio = _hour_ratio(
+                np.nan_to_num(p_full[win]), np.nan_to_num(est), hour[win], day[win], use
+            )
+            if ratio is None:
+                continue
+            pred = ratio[hour[win][use]] * est[use]
+            err = np.abs(pred - p_full[win][use]).sum() / max(np.abs(p_full[win][use]).sum(), 1e-9)
+            ranked.append((err, s.system_id, s, k, ratio))
+        ranked.sort(key=lambda r: (r[0], r[1]))
+        idx = np.arange(a, b)
+        for _err, sid, _s, k, ratio in ranked:
+            free = idx[np.isnan(fp[idx])]
+            if len(free) == 0:
+                break
+            kk = k[free]
+            ok = np.isfinite(kk)
+            take = free[ok]
+            fp[take] = ratio[hour[take]] * kk[ok] * pot[take]
+            source[take] = MODELLED
+            sib_used[take] = sid
