@@ -275,27 +275,27 @@ def fill_gaps(
             if b - a > max_short:
                 long_need[a:b] = True
                 continue
-            day = np.arange(a, b)[np.isnan(fp[a:b])]
-            if len(day) == 0:
+            gi = np.arange(a, b)[np.isnan(fp[a:b])]
+            if len(gi) == 0:
                 continue
             before, after = a - 1, b
             kb = k_self[before] if before >= 0 else np.nan
             ka = k_self[after] if after < n else np.nan
             pb = p_full[before] if before >= 0 else np.nan
             pa = p_full[after] if after < n else np.nan
-            x = (day - before) / (after - before)
+            x = (gi - before) / (after - before)
             if have_pot and np.isfinite(kb) and np.isfinite(ka):
-                fp[day] = (kb + (ka - kb) * x) * pot[day]
-            elif have_pot and (np.isfinite(kb) or np.isfinite(ka)) and stable[day].all():
-                fp[day] = (kb if np.isfinite(kb) else ka) * pot[day]
+                fp[gi] = (kb + (ka - kb) * x) * pot[gi]
+            elif have_pot and (np.isfinite(kb) or np.isfinite(ka)) and stable[gi].all():
+                fp[gi] = (kb if np.isfinite(kb) else ka) * pot[gi]
             elif np.isfinite(pb) and np.isfinite(pa):
-                fp[day] = pb + (pa - pb) * x
+                fp[gi] = pb + (pa - pb) * x
             elif np.isfinite(pb) or np.isfinite(pa):
-                fp[day] = pb if np.isfinite(pb) else pa
+                fp[gi] = pb if np.isfinite(pb) else pa
             else:
-                long_need[day] = True
+                long_need[gi] = True
                 continue
-            source[day] = INTERPOLATED
+            source[gi] = INTERPOLATED
         if have_pot:
             todo = long_need & np.isnan(fp)
             # 3. same-site systems

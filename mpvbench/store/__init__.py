@@ -170,6 +170,54 @@ class Store:
             query += " ORDER BY system_id, ts"
         return self.sql(query, params)
 
+    def profiles(
+        self,
+        system_ids: Sequence[str] | str | None = None,
+        start: Any = None,
+        end: Any = None,
+        wide: bool = False,
+    ) -> pd.DataFrame:
+        """The resampled, gap-filled profiles (``mpvbench profiles`` builds them).
+
+        Parameters
+        ----------
+        system_ids : str or sequence of str, optional
+            Only these systems.
+        start, end : datetime-like, optional
+            Half-open interval ``[start, end)`` of interval starts; naive values are UTC.
+        wide : bool
+            False: long table (``mpvbench._schema.PROFILES``: system_id, ts, p_w [W], e_wh [Wh],
+            source, coverage, fill_reason, profile_id), sorted by system and time. True: mean
+            power ``p_w`` [W] with one column per system and a tz-aware UTC ``DatetimeIndex``
+            of interval starts (NaN where missing).
+        """
+        if isinstance(system_ids, str):
+            system_ids = [system_ids]
+        where, params = [], []
+        if system_ids is not None:
+            where.append(f"system_id IN ({', '.join('?' for _ in system_ids)})")
+            params.extend(system_ids)
+        for bound, op in ((start, ">="), (end, "<")):
+            if bound is not None:
+                ts = pd.Timestamp(bound)
+                ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
+                where.append(f"ts {op} ?")
+                params.append(ts.to_pydatetime())
+        cols = ", ".join(_schema.PROFILES.names)
+        query = f"SELECT {cols} FROM profiles"
+        if where:
+            query += " WHERE " + " AND ".join(where)
+        df = self.sql(query + " ORDER BY system_id, ts", params)
+        if df.empty:
+            df = pd.DataFrame({f.name: pd.Series(dtype=object) for f in _schema.PROFILES})
+            df["ts"] = pd.Series(dtype="datetime64[us, UTC]")
+        if not wide:
+            return df
+        table = df.pivot(index="ts", columns="system_id", values="p_w")
+        table.index = pd.DatetimeIndex(table.index).tz_convert("UTC")
+        table.columns.name = None
+        return table.astype(float)
+
     def systems(self) -> pd.DataFrame:
         """One row per system (metadata), sorted by ``system_id``."""
         return self.sql("SELECT * FROM systems ORDER BY system_id")

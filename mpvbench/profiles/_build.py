@@ -1,0 +1,698 @@
+"""Profiles of every system of a store: flags, resampling per system in chunks, filling, writing."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from mpvbench import __version__, _schema
+from mpvbench.errors import ConfigError, StoreError
+from mpvbench.profiles._fill import MEASURED, MISSING, Sibling, fill_gaps
+from mpvbench.profiles._potential import PotentialSystem, potential_ac_w
+from mpvbench.profiles._resample import (
+    COUNTER_MAX_W,
+    MAX_SPAN_FACTOR,
+    MIN_MAX_SPAN_S,
+    max_span_s,
+    resample_spans,
+)
+
+__all__ = [
+    "INVALIDATING_CHECKS",
+    "EXCLUDING_CHECKS",
+    "CHUNK_DAYS",
+    "SystemIntervals",
+    "ProfileBuild",
+    "parse_resolution",
+    "resample_system",
+    "fill_systems",
+    "profiles_from_frames",
+    "build_profiles",
+]
+
+log = logging.getLogger(__name__)
+
+#: checks whose flagged readings are gaps for ``p_w``, in the order that names a fill's reason
+#: (``sensor_offline`` concerns the temperature only and leaves ``p_w`` alone)
+INVALIDATING_CHECKS = (
+    "outage",
+    "stuck",
+    "spike",
+    "negative_power",
+    "night_production",
+    "not_commissioned",
+    "decommissioned",
+)
+#: checks whose periods are never filled (the system was not there)
+EXCLUDING_CHECKS = ("not_commissioned", "decommissioned")
+#: days of readings held in memory at once per system
+CHUNK_DAYS = 31
+#: a counter increment above this multiple of the inverter rating is not plausible [-]
+COUNTER_RATING_FACTOR = 1.5
+GAP = "gap"
+_NS = 1_000_000_000
+_READ_COLUMNS = ["system_id", "ts", "p_w", "e_wh", "interval_s"]
+
+FillMethod = Literal["pvlib", "none"]
+
+
+def parse_resolution(resolution: str | float | pd.Timedelta) -> float:
+    """Interval length [s] of a resolution such as ``"15min"``; it must divide a day."""
+    try:
+        seconds = (
+            float(resolution)
+            if isinstance(resolution, (int, float))
+            else pd.Timedelta(resolution).total_seconds()
+        )
+    except (ValueError, TypeError) as exc:
+        raise ConfigError(f"resolution: not a duration: {resolution!r} (e.g. 15min)") from exc
+    if not (60 <= seconds <= 86400) or 86400 % seconds:
+        raise ConfigError(
+            f"resolution: must be between 1min and 1D and divide a day, got {resolution!r}"
+        )
+    return seconds
+
+
+@dataclass
+class SystemIntervals:
+    """Resampled intervals of one system, before filling.
+
+    Attributes
+    ----------
+    system_id : str
+    starts_ns : array of int64
+        Interval starts [ns since the epoch, UTC].
+    e_wh, covered_s : arrays
+        Measured energy [Wh] and covered time [s] of each interval.
+    reason : array of str
+        The highest-priority invalidating check flagged in the interval, else ``"gap"``.
+    excluded : array of bool
+        Inside a ``not_commissioned`` or ``decommissioned`` period.
+    flagged_readings : int
+        Readings whose ``p_w`` a flag invalidated.
+    """
+
+    system_id: str
+    starts_ns: np.ndarray
+    e_wh: np.ndarray
+    covered_s: np.ndarray
+    reason: np.ndarray
+    excluded: np.ndarray
+    flagged_readings: int = 0
+
+
+def _flag_periods(flags: pd.DataFrame | None, system_id: str) -> pd.DataFrame:
+    if flags is None or flags.empty:
+        return pd.DataFrame(columns=["start_ns", "end_ns", "check"])
+    f = flags[(flags["system_id"] == system_id) & flags["check"].isin(INVALIDATING_CHECKS)]
+    return pd.DataFrame(
+        {
+            "start_ns": pd.DatetimeIndex(f["start"]).as_unit("ns").asi8,
+            "end_ns": pd.DatetimeIndex(f["end"]).as_unit("ns").asi8,
+            "check": f["check"].to_numpy(dtype=str),
+        }
+    )
+
+
+def _invalid_mask(ts_ns: np.ndarray, periods: pd.DataFrame) -> np.ndarray:
+    """Readings inside any period ``[start, end]`` (both inclusive)."""
+    mark = np.zeros(len(ts_ns) + 1, dtype=np.int64)
+    if len(periods):
+        lo = np.searchsorted(ts_ns, periods["start_ns"].to_numpy(), side="left")
+        hi = np.searchsorted(ts_ns, periods["end_ns"].to_numpy(), side="right")
+        np.add.at(mark, lo, 1)
+        np.add.at(mark, hi, -1)
+    return np.cumsum(mark[:-1]) > 0
+
+
+def _interval_reasons(
+    starts_ns: np.ndarray, resolution_s: float, periods: pd.DataFrame
+) -> tuple[np.ndarray, np.ndarray]:
+    """Reason of each interval (highest-priority flag overlapping it, else "gap") and exclusion."""
+    n = len(starts_ns)
+    rank = np.full(n, len(INVALIDATING_CHECKS), dtype=np.int64)
+    excluded = np.zeros(n, dtype=bool)
+    res_ns = int(resolution_s * _NS)
+    if n and len(periods):
+        first = int(starts_ns[0])
+        for check, grp in periods.groupby("check"):
+            r = INVALIDATING_CHECKS.index(str(check))
+            lo = np.clip((grp["start_ns"].to_numpy() - first) // res_ns, 0, n)
+            hi = np.clip((grp["end_ns"].to_numpy() - first) // res_ns + 1, 0, n)
+            mark = np.zeros(n + 1, dtype=np.int64)
+            np.add.at(mark, lo, 1)
+            np.add.at(mark, hi, -1)
+            inside = np.cumsum(mark[:-1]) > 0
+            rank[inside] = np.minimum(rank[inside], r)
+            if check in EXCLUDING_CHECKS:
+                excluded |= inside
+    names = np.array([*INVALIDATING_CHECKS, GAP], dtype=object)
+    return names[rank].astype(str), excluded
+
+
+def _grid(first_ns: int, last_end_ns: int, resolution_s: float) -> np.ndarray:
+    res_ns = int(resolution_s * _NS)
+    start = (first_ns // res_ns) * res_ns
+    stop = -(-last_end_ns // res_ns) * res_ns
+    return np.arange(start, max(stop, start + res_ns), res_ns, dtype=np.int64)
+
+
+def _counter_max_w(system: dict[str, Any]) -> float:
+    try:
+        ac = float(system.get("ac_power_w"))
+    except (TypeError, ValueError):
+        ac = float("nan")
+    return COUNTER_RATING_FACTOR * ac if np.isfinite(ac) and ac > 0 else COUNTER_MAX_W
+
+
+def _arrays(df: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ts = pd.DatetimeIndex(df["ts"])
+    if ts.tz is None:
+        raise StoreError("readings time stamps must be tz-aware UTC, got naive ones")
+    ts_ns = ts.tz_convert("UTC").as_unit("ns").asi8
+    p = df["p_w"].to_numpy(dtype=float, na_value=np.nan)
+    e = (
+        df["e_wh"].to_numpy(dtype=float, na_value=np.nan)
+        if "e_wh" in df
+        else np.full(len(df), np.nan)
+    )
+    iv = (
+        df["interval_s"].to_numpy(dtype=float, na_value=np.nan)
+        if "interval_s" in df
+        else np.full(len(df), np.nan)
+    )
+    return ts_ns, p, e, iv
+
+
+def resample_system(
+    readings: pd.DataFrame,
+    *,
+    system_id: str,
+    resolution_s: float,
+    flags: pd.DataFrame | None = None,
+    counter_max_w: float = COUNTER_MAX_W,
+) -> SystemIntervals:
+    """Resample one system's readings (all in memory) to intervals; see :mod:`._resample`.
+
+    Parameters
+    ----------
+    readings : DataFrame
+        ``ts`` (tz-aware UTC), ``p_w`` [W], optional ``e_wh`` [Wh] and ``interval_s`` [s] of
+        one system, sorted by ``ts`` and unique.
+    system_id : str
+    resolution_s : float
+        Interval length [s].
+    flags : DataFrame, optional
+        The ``flags`` table (any systems); flagged readings of :data:`INVALIDATING_CHECKS` are
+        gaps.
+    counter_max_w : float
+        Largest plausible counter increment as mean power [W].
+    """
+    ts_ns, p, e, iv = _arrays(readings)
+    if len(ts_ns) == 0:
+        raise ConfigError(f"system {system_id}: no readings")
+    if np.any(np.diff(ts_ns) <= 0):
+        raise StoreError(f"system {system_id}: readings must be sorted by ts and unique")
+    periods = _flag_periods(flags, system_id)
+    invalid = _invalid_mask(ts_ns, periods)
+    last_iv = iv[-1] if np.isfinite(iv[-1]) else 0.0
+    starts = _grid(int(ts_ns[0]), int(ts_ns[-1] + last_iv * _NS) + 1, resolution_s)
+    bounds = np.append(starts, starts[-1] + int(resolution_s * _NS))
+    span = max_span_s(ts_ns, resolution_s, iv)
+    e_wh, covered = resample_spans(
+        ts_ns,
+        p,
+        bounds_ns=bounds,
+        e_wh=e,
+        interval_s=iv,
+        valid=~invalid,
+        span_max_s=span,
+        counter_max_w=counter_max_w,
+    )
+    reason, excluded = _interval_reasons(starts, resolution_s, periods)
+    return SystemIntervals(system_id, starts, e_wh, covered, reason, excluded, int(invalid.sum()))
+
+
+@dataclass
+class _Prepared:
+    intervals: SystemIntervals
+    potential_w: np.ndarray | None
+    ac_power_w: float
+    site: str | None
+    notes: list[str]
+
+
+def _system_rows(systems: pd.DataFrame) -> dict[str, dict[str, Any]]:
+    if systems is None or systems.empty:
+        return {}
+    return {str(r["system_id"]): r for r in systems.to_dict("records")}
+
+
+def fill_systems(
+    intervals: Sequence[SystemIntervals],
+    systems: pd.DataFrame,
+    *,
+    resolution_s: float,
+    fill: FillMethod = "pvlib",
+    notes: list[str] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> pd.DataFrame:
+    """Fill the resampled intervals of several systems; a long DataFrame of profiles.
+
+    Parameters
+    ----------
+    intervals : sequence of SystemIntervals
+    systems : DataFrame
+        The ``systems`` table (coordinates, orientation, ratings, ``site``).
+    resolution_s : float
+    fill : {"pvlib", "none"}
+    notes : list, optional
+        Receives one line per default or fallback used.
+
+    Returns
+    -------
+    DataFrame
+        ``system_id``, ``ts``, ``p_w``, ``e_wh``, ``source``, ``coverage``, ``fill_reason``.
+    """
+    notes = notes if notes is not None else []
+    rows = _system_rows(systems)
+    prepared: dict[str, _Prepared] = {}
+    cache: dict[tuple, np.ndarray] = {}
+    for iv in intervals:
+        row = rows.get(iv.system_id, {})
+        ps = PotentialSystem.from_row(row) if fill == "pvlib" else None
+        sys_notes: list[str] = []
+        pot = None
+        if fill == "pvlib":
+            if ps is None:
+                sys_notes.append("no coordinates: no clear-sky potential, only short gaps filled")
+            else:
+                sys_notes.extend(ps.notes)
+                key = (
+                    ps.latitude_deg, ps.longitude_deg, ps.tilt_deg, ps.azimuth_deg,
+                    ps.pdc0_w, ps.ac_power_w, int(iv.starts_ns[0]), len(iv.starts_ns),
+                )  # fmt: skip
+                if key not in cache:
+                    cache[key] = potential_ac_w(
+                        ps, pd.DatetimeIndex(iv.starts_ns, tz="UTC"), resolution_s
+                    )
+                pot = cache[key]
+        ac = ps.ac_power_w if ps is not None else _counter_max_w(row) / COUNTER_RATING_FACTOR
+        site = row.get("site")
+        site = None if site is None or (isinstance(site, float) and np.isnan(site)) else str(site)
+        prepared[iv.system_id] = _Prepared(iv, pot, float(ac), site, sys_notes)
+        for note in sys_notes:
+            notes.append(f"{iv.system_id}: {note}")
+            log.warning("profiles %s: %s", iv.system_id, note)
+
+    frames = []
+    res_s = resolution_s
+    for sid in sorted(prepared):
+        prep = prepared[sid]
+        iv = prep.intervals
+        if progress is not None:
+            progress(sid)
+        siblings = []
+        if fill == "pvlib" and prep.site is not None and prep.potential_w is not None:
+            for other_id in sorted(prepared):
+                other = prepared[other_id]
+                if other_id == sid or other.site != prep.site or other.potential_w is None:
+                    continue
+                oiv = other.intervals
+                full = oiv.covered_s >= res_s - 1e-6
+                p_other = pd.Series(
+                    np.where(full, oiv.e_wh / (res_s / 3600.0), np.nan), index=oiv.starts_ns
+                )
+                pot_other = pd.Series(other.potential_w, index=oiv.starts_ns)
+                siblings.append(
+                    Sibling(
+                        other_id,
+                        p_other.reindex(iv.starts_ns).to_numpy(),
+                        pot_other.reindex(iv.starts_ns).fillna(0.0).to_numpy(),
+                        other.ac_power_w,
+                    )
+                )
+        starts = pd.DatetimeIndex(iv.starts_ns, tz="UTC")
+        result = fill_gaps(
+            iv.e_wh,
+            iv.covered_s,
+            prep.potential_w,
+            resolution_s=res_s,
+            starts=starts,
+            ac_power_w=prep.ac_power_w,
+            excluded=iv.excluded,
+            siblings=siblings,
+            fill=fill == "pvlib",
+        )
+        reason = np.where(result.source == MEASURED, None, iv.reason).astype(object)
+        frames.append(
+            pd.DataFrame(
+                {
+                    "system_id": sid,
+                    "ts": starts,
+                    "p_w": result.p_w,
+                    "e_wh": result.e_wh,
+                    "source": result.source,
+                    "coverage": np.clip(iv.covered_s / res_s, 0.0, 1.0),
+                    "fill_reason": reason,
+                }
+            )
+        )
+    if not frames:
+        return _empty_profiles()
+    return pd.concat(frames, ignore_index=True)
+
+
+def _empty_profiles() -> pd.DataFrame:
+    cols = [f.name for f in _schema.PROFILES if f.name != "profile_id"]
+    return pd.DataFrame({c: pd.Series(dtype=object) for c in cols})
+
+
+def profiles_from_frames(
+    readings: pd.DataFrame,
+    systems: pd.DataFrame,
+    *,
+    flags: pd.DataFrame | None = None,
+    resolution: str | float = "15min",
+    fill: FillMethod = "pvlib",
+    notes: list[str] | None = None,
+) -> pd.DataFrame:
+    """Profiles of readings held in memory (the store-free core of :func:`build_profiles`).
+
+    Parameters
+    ----------
+    readings : DataFrame
+        ``system_id``, ``ts`` (tz-aware UTC), ``p_w`` [W], optional ``e_wh``, ``interval_s``.
+    systems : DataFrame
+        The ``systems`` table.
+    flags : DataFrame, optional
+        The ``flags`` table.
+    resolution : str or float
+        ``"15min"`` or seconds.
+    fill : {"pvlib", "none"}
+
+    Returns
+    -------
+    DataFrame
+        Long profiles (columns of ``mpvbench._schema.PROFILES`` without ``profile_id``).
+    """
+    res_s = parse_resolution(resolution)
+    rows = _system_rows(systems)
+    intervals = []
+    for sid, grp in readings.groupby("system_id", sort=True):
+        grp = grp.sort_values("ts", kind="stable")
+        intervals.append(
+            resample_system(
+                grp,
+                system_id=str(sid),
+                resolution_s=res_s,
+                flags=flags,
+                counter_max_w=_counter_max_w(rows.get(str(sid), {})),
+            )
+        )
+    return fill_systems(intervals, systems, resolution_s=res_s, fill=fill, notes=notes)
+
+
+# -- the store --------------------------------------------------------------------------------
+
+
+@dataclass
+class ProfileBuild:
+    """What :func:`build_profiles` did.
+
+    Attributes
+    ----------
+    profile_id : str
+        Identifier of the build (a hash of the store's inputs and the options).
+    resolution_s : float
+    fill : str
+    summary : DataFrame
+        One row per system: intervals per source, flagged readings, energy [kWh].
+    notes : list of str
+        Defaults and fallbacks used (also logged).
+    flags_used : int
+        Flag periods that invalidated readings.
+    written : bool
+        False when the store already held this build (nothing to do).
+    """
+
+    profile_id: str
+    resolution_s: float
+    fill: str
+    summary: pd.DataFrame
+    notes: list[str] = field(default_factory=list)
+    flags_used: int = 0
+    written: bool = False
+
+    def __str__(self) -> str:
+        lines = []
+        if not self.summary.empty:
+            lines.append(self.summary.to_string(index=False))
+        lines.extend(f"note: {n}" for n in self.notes)
+        state = "written" if self.written else "unchanged (the store already holds this build)"
+        lines.append(
+            f"profiles {self.profile_id}: {len(self.summary)} systems, "
+            f"{self.resolution_s / 60:g}-min, fill {self.fill}, {state}"
+        )
+        return "\n".join(lines)
+
+
+def _store_flags(store, notes: list[str]) -> pd.DataFrame | None:
+    try:
+        flags = store.sql('SELECT system_id, "start", "end", "check" FROM flags')
+    except StoreError:
+        flags = None
+    if flags is None or flags.empty:
+        notes.append(
+            "the flags table is empty (run `mpvbench validate` first): profiles are built from "
+            "the readings alone, so outages logged as zeros count as measured"
+        )
+        return None
+    return flags
+
+
+def _files_digest(store, table: str) -> list[str]:
+    try:
+        return sorted(p.relative_to(store.path.resolve()).as_posix() for p in store.files(table))
+    except (KeyError, StoreError, ValueError):
+        return []
+
+
+def _profile_id(store, resolution_s: float, fill: str, system_ids) -> str:
+    payload = {
+        "version": __version__,
+        "resolution_s": resolution_s,
+        "fill": fill,
+        "system_ids": sorted(system_ids) if system_ids is not None else None,
+        "readings": _files_digest(store, "readings"),
+        "systems": _files_digest(store, "systems"),
+        "flags": _files_digest(store, "flags"),
+    }
+    digest = hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+    return f"profiles-{digest[:16]}"
+
+
+def _resample_from_store(
+    store,
+    system_id: str,
+    *,
+    resolution_s: float,
+    flags: pd.DataFrame | None,
+    counter_max_w: float,
+    chunk_days: int,
+) -> SystemIntervals:
+    """:func:`resample_system` reading one chunk of ``chunk_days`` at a time."""
+    ext = store.sql(
+        "SELECT min(ts) AS first, max(ts) AS last, max(interval_s) AS iv_max, "
+        "max_by(interval_s, ts) AS iv_last, count(*) AS n FROM readings WHERE system_id = ?",
+        [system_id],
+    ).iloc[0]
+    first_ns = pd.Timestamp(ext["first"]).as_unit("ns").value
+    last_ns = pd.Timestamp(ext["last"]).as_unit("ns").value
+    iv_last = float(ext["iv_last"]) if pd.notna(ext["iv_last"]) else 0.0
+    iv_max = float(ext["iv_max"]) if pd.notna(ext["iv_max"]) else 0.0
+    spacing = store.sql(
+        "SELECT median(d) AS d FROM (SELECT epoch_ns(ts) - lag(epoch_ns(ts)) OVER (ORDER BY ts) "
+        "AS d FROM readings WHERE system_id = ? AND interval_s IS NULL)",
+        [system_id],
+    )["d"].iloc[0]
+    if pd.notna(spacing):
+        span = float(min(max(MAX_SPAN_FACTOR * float(spacing) / _NS, MIN_MAX_SPAN_S), resolution_s))
+    else:
+        span = float(resolution_s)
+    starts = _grid(first_ns, last_ns + int(iv_last * _NS) + 1, resolution_s)
+    periods = _flag_periods(flags, system_id)
+    reason, excluded = _interval_reasons(starts, resolution_s, periods)
+    res_ns = int(resolution_s * _NS)
+    per_chunk = max(1, int(chunk_days * 86400 // resolution_s))
+    pad_ns = int((max(span, iv_max) + 1.0) * _NS)
+    e_parts, c_parts = [], []
+    flagged = 0
+    for k in range(0, len(starts), per_chunk):
+        c_starts = starts[k : k + per_chunk]
+        bounds = np.append(c_starts, c_starts[-1] + res_ns)
+        lo = pd.Timestamp(int(bounds[0]) - pad_ns, tz="UTC")
+        hi = pd.Timestamp(int(bounds[-1]) + pad_ns, tz="UTC")
+        df = store.readings(system_ids=[system_id], start=lo, end=hi, columns=_READ_COLUMNS)
+        ts_ns, p, e, iv = _arrays(df)
+        invalid = _invalid_mask(ts_ns, periods)
+        inside = (ts_ns >= bounds[0]) & (ts_ns < bounds[-1])
+        flagged += int((invalid & inside).sum())
+        e_c, c_c = resample_spans(
+            ts_ns,
+            p,
+            bounds_ns=bounds,
+            e_wh=e,
+            interval_s=iv,
+            valid=~invalid,
+            span_max_s=span,
+            counter_max_w=counter_max_w,
+        )
+        e_parts.append(e_c)
+        c_parts.append(c_c)
+        del df, ts_ns, p, e, iv
+    return SystemIntervals(
+        system_id,
+        starts,
+        np.concatenate(e_parts),
+        np.concatenate(c_parts),
+        reason,
+        excluded,
+        flagged,
+    )
+
+
+def _summary(profiles: pd.DataFrame, intervals: Sequence[SystemIntervals]) -> pd.DataFrame:
+    counts = (
+        profiles.groupby(["system_id", "source"]).size().unstack(fill_value=0)
+        if len(profiles)
+        else pd.DataFrame()
+    )
+    rows = []
+    for iv in intervals:
+        c = counts.loc[iv.system_id] if iv.system_id in counts.index else {}
+        sub = profiles[profiles["system_id"] == iv.system_id]
+        rows.append(
+            {
+                "system_id": iv.system_id,
+                "intervals": len(sub),
+                **{s: int(c.get(s, 0)) for s in ("measured", "interpolated", "modelled", MISSING)},
+                "flagged_readings": iv.flagged_readings,
+                "e_kwh": round(float(np.nansum(sub["e_wh"].to_numpy(dtype=float))) / 1000.0, 1),
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def build_profiles(
+    store,
+    *,
+    resolution: str | float = "15min",
+    fill: FillMethod = "pvlib",
+    system_ids: Sequence[str] | None = None,
+    chunk_days: int = CHUNK_DAYS,
+    lock_timeout: float = 600.0,
+    progress: bool = False,
+) -> ProfileBuild:
+    """Build the profiles of a store and write them to its ``profiles`` table.
+
+    Readings are read one system and ``chunk_days`` at a time; flagged readings (the ``flags``
+    table, :data:`INVALIDATING_CHECKS`) are gaps. The table is replaced in one transaction of
+    the store; a build whose inputs and options are those of the profiles already stored
+    writes nothing (idempotent).
+
+    Parameters
+    ----------
+    store : Store
+        ``mpvbench.open_store(...)``.
+    resolution : str or float
+        Interval length, ``"15min"`` or seconds.
+    fill : {"pvlib", "none"}
+        ``"none"``: resample only; intervals not fully measured are ``missing``.
+    system_ids : sequence of str, optional
+        Only these systems (the others' profiles are dropped from the table).
+    chunk_days : int
+        Days of readings per chunk.
+    lock_timeout : float
+        Seconds to wait for the store's write lock.
+    progress : bool
+        Show a progress bar over systems.
+
+    Raises
+    ------
+    ConfigError
+        Bad options, or a store without readings.
+    """
+    if fill not in ("pvlib", "none"):
+        raise ConfigError(f"fill: must be 'pvlib' or 'none', got {fill!r}")
+    if isinstance(chunk_days, bool) or not isinstance(chunk_days, int) or chunk_days < 1:
+        raise ConfigError(f"chunk_days: must be an integer >= 1, got {chunk_days!r}")
+    res_s = parse_resolution(resolution)
+    systems = store.systems()
+    present = store.sql("SELECT DISTINCT system_id FROM readings ORDER BY 1")["system_id"]
+    present = [str(s) for s in present]
+    if system_ids is not None:
+        system_ids = [system_ids] if isinstance(system_ids, str) else list(system_ids)
+        unknown = sorted(set(system_ids) - set(present))
+        if unknown:
+            raise ConfigError(f"no readings for system(s): {', '.join(unknown)}")
+        present = [s for s in present if s in system_ids]
+    if not present:
+        raise ConfigError(f"the store {store.path} has no readings: run `mpvbench ingest` first")
+    notes: list[str] = []
+    flags = _store_flags(store, notes)
+    profile_id = _profile_id(store, res_s, fill, system_ids)
+    rows = _system_rows(systems)
+    from tqdm.auto import tqdm
+
+    intervals = []
+    with tqdm(total=2 * len(present), desc="profiles", unit="step", disable=not progress) as bar:
+        for sid in present:
+            bar.set_postfix_str(f"resample {sid}")
+            intervals.append(
+                _resample_from_store(
+                    store,
+                    sid,
+                    resolution_s=res_s,
+                    flags=flags,
+                    counter_max_w=_counter_max_w(rows.get(sid, {})),
+                    chunk_days=chunk_days,
+                )
+            )
+            bar.update(1)
+
+        def _tick(sid: str) -> None:
+            bar.set_postfix_str(f"fill {sid}")
+            bar.update(1)
+
+        profiles = fill_systems(
+            intervals, systems, resolution_s=res_s, fill=fill, notes=notes, progress=_tick
+        )
+    n_flags = 0 if flags is None else int(flags["check"].isin(INVALIDATING_CHECKS).sum())
+    summary = _summary(profiles, intervals)
+    build = ProfileBuild(profile_id, res_s, fill, summary, notes, n_flags)
+    if _stored_profile_ids(store) == {profile_id}:
+        return build
+    profiles["profile_id"] = profile_id
+    table = pa.Table.from_pandas(profiles, schema=_schema.PROFILES, preserve_index=False)
+    with store.transaction(lock_timeout=lock_timeout) as tx:
+        tx.replace("profiles", table)
+        tx.commit()
+    build.written = True
+    return build
+
+
+def _stored_profile_ids(store) -> set[str]:
+    try:
+        ids = store.sql("SELECT DISTINCT profile_id FROM profiles")
+    except StoreError:
+        return set()
+    return {str(x) for x in ids["profile_id"]}
