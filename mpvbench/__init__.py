@@ -20,11 +20,19 @@ from mpvbench.errors import (  # noqa: E402
 )
 
 
-def open_store(path=None, **kwargs):
-    """Open (or create) a store; see :class:`mpvbench.store.Store`."""
+def open_store(path=None, *, allow_paths=()):
+    """Open a store; see :func:`mpvbench.store.open_store` and :class:`mpvbench.store.Store`.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The store folder (default: ``$MPVBENCH_STORE``, else ``./mpvbench-store``).
+    allow_paths : sequence of paths, optional
+        Files or folders outside the store that queries may read.
+    """
     from mpvbench.store import open_store as _open_store
 
-    return _open_store(path, **kwargs)
+    return _open_store(path, allow_paths=allow_paths)
 
 
 def __getattr__(name: str):

@@ -27,3 +27,11 @@ def checkpoint(name: str) -> None:
         print(f"checkpoint {_count} {name}", file=sys.stderr, flush=True)
     elif target.isdigit() and _count == int(target):
         os.kill(os.getpid(), signal.SIGKILL)
+
+
+def worker_checkpoint(name: str) -> None:
+    """In an ingest worker process: SIGKILL itself when ``MPVBENCH_KILL_WORKER`` is a part of
+    ``name`` (the raw file it is about to read), as an out-of-memory killer would."""
+    target = os.environ.get("MPVBENCH_KILL_WORKER")
+    if target and target in name:
+        os.kill(os.getpid(), signal.SIGKILL)

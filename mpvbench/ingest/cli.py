@@ -73,7 +73,10 @@ def ingest_command(
     Every supported file is detected by its content (myStrom, Shelly Gen1/Gen2, Tasmota,
     Home Assistant history.csv, MPVBench release CSVs and metadata, generic CSV via
     systems.toml). Running it again adds nothing; a killed ingest leaves the store as it was.
-    Exit code 0 when every file was read, 1 when a file failed (the others are still ingested).
+    Every file ends as ingested, already ingested, failed or skipped (hidden, not a regular
+    file, documentation), each named with its reason. Exit code 0 when every data file was
+    read; 1 when a file that looks like data failed (the others are still ingested) or when
+    nothing at all was ingested.
 
     \b
     Examples:
@@ -92,11 +95,12 @@ def ingest_command(
         lock_timeout=lock_timeout,
         progress=progress,
         workers=workers or min(2, os.cpu_count() or 1),
+        on_wait=lambda message: click.echo(message, err=True),
     )
     if as_json:
         click.echo(json.dumps(report.to_dict(), default=str))
     else:
-        data = [f for f in report.files if f.status in ("new", "failed")]
+        data = [f for f in report.files if f.status in ("ingested", "failed") and f.format]
         if data:
             rows = [
                 [
@@ -107,25 +111,44 @@ def ingest_command(
                     f.rows_accepted,
                     f.rows_quarantined,
                     f.rows_duplicate,
+                    f.rows_skipped,
                 ]
                 for f in data
             ]
             click.echo(
                 _table(
                     rows,
-                    ["file", "format", "status", "read", "accepted", "quarantined", "duplicates"],
+                    [
+                        "file",
+                        "format",
+                        "status",
+                        "read",
+                        "accepted",
+                        "quarantined",
+                        "duplicates",
+                        "skipped",
+                    ],
+                )
+            )
+            click.echo()
+        others = [f for f in report.files if f.status in ("skipped", "already_ingested")]
+        if others:
+            click.echo(
+                _table(
+                    [[f.path, f.status, f.message or ""] for f in others],
+                    ["file", "status", "reason"],
                 )
             )
             click.echo()
         s = report.to_dict()["summary"]
         click.echo(
-            f"files: {s['files_new']} new, {s['files_metadata']} metadata, "
-            f"{s['files_skipped']} already ingested, {s['files_failed']} failed, "
-            f"{s['files_ignored']} ignored"
+            f"files: {s['files_ingested']} ingested, {s['files_already_ingested']} already "
+            f"ingested, {s['files_failed']} failed, {s['files_skipped']} skipped"
         )
         click.echo(
             f"rows: {s['rows_read']} read, {s['rows_accepted']} accepted, "
-            f"{s['rows_quarantined']} quarantined, {s['rows_duplicate']} exact duplicates"
+            f"{s['rows_quarantined']} quarantined, {s['rows_duplicate']} exact duplicates, "
+            f"{s['rows_skipped']} skipped as not-data"
         )
         click.echo(
             f"systems in store: {s['systems']}   store: {report.store}   ({report.seconds:.1f} s)"
@@ -134,5 +157,11 @@ def ingest_command(
             click.echo("nothing new: the store is unchanged")
     for f in report.failed:
         click.echo(f"Error: {f.path}: {f.message}", err=True)
+    if report.nothing_read:
+        click.echo(
+            f"Error: {raw_path}: no data was ingested (no file holds data in a supported "
+            "format; see the table above and docs/formats.md)",
+            err=True,
+        )
     if not report.ok:
         raise SystemExit(1)

@@ -13,10 +13,14 @@ Rules (also in the README):
   values (``p_w``, ``e_wh``, ``temp_c``, ``interval_s``) is an *exact duplicate*: counted and
   recorded in the ``duplicates`` table. A later row with the same key and different values is
   quarantined with the reason "conflicting reading".
-* **Accounting.** For every file: rows read = accepted + quarantined + exact duplicates.
-* **Atomic.** New data files are written under fresh names, flushed, and published by replacing
-  the manifest in one rename (:mod:`mpvbench.store._files`). A killed ingest leaves the store as
-  before; running it again completes it. A lock keeps two ingests from interleaving.
+* **Accounting.** For every file: rows read = accepted + quarantined + exact duplicates +
+  skipped (rows a reader recognises as not-data, e.g. Tasmota ``STATE`` messages).
+* **Every file has a fate.** Each file under the ingested path ends as ``ingested``,
+  ``already_ingested``, ``failed`` or ``skipped``, with its reason (:data:`SKIP_RULES`).
+* **Atomic.** Everything is written through one store transaction
+  (:meth:`mpvbench.store.Store.transaction`): new files under the transaction's name, published
+  by one manifest rename. A killed ingest leaves the store as before; running it again completes
+  it. The store's lock keeps two writers from interleaving.
 * **Nothing lost.** Raw files are only read. Rejected rows keep their raw text and reason. A file
   that cannot be read at all is reported by name and reason; the others are still ingested.
 """
@@ -25,15 +29,16 @@ from __future__ import annotations
 
 import concurrent.futures
 import concurrent.futures.process
+import errno
 import gzip
 import hashlib
+import logging
 import os
-import secrets
+import stat
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -41,22 +46,94 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
-from filelock import FileLock, Timeout
 
 from mpvbench import _schema
-from mpvbench._faults import checkpoint
-from mpvbench.errors import IngestError, MpvbenchError, StoreError, StoreLockedError
+from mpvbench._faults import checkpoint, worker_checkpoint
+from mpvbench.errors import IngestError, MpvbenchError, StoreError
 from mpvbench.ingest._types import Chunk, ReadContext
-from mpvbench.store import Store, open_store
-from mpvbench.store._files import (
-    fsync_path,
-    partition_dir,
-    read_manifest,
-    remove_orphans,
-    write_manifest,
-)
+from mpvbench.store import Store, Transaction, open_store, partition_dir
 
 __all__ = ["ingest", "IngestReport", "FileReport"]
+
+log = logging.getLogger(__name__)
+
+#: Extensions of files that are not data by rule: reported as skipped, never as failed, when no
+#: reader recognises them. Any other file that no reader recognises looks like data: it fails.
+NOT_DATA_EXTENSIONS = frozenset(
+    {
+        ".md", ".rst", ".pdf", ".png", ".jpg", ".jpeg", ".gif", ".svg", ".webp", ".bmp",
+        ".html", ".htm", ".css", ".js", ".py", ".ipynb", ".sh", ".bat", ".ps1", ".yml", ".yaml",
+        ".doc", ".docx", ".odt", ".xls", ".xlsx", ".ods", ".ppt", ".pptx", ".bib", ".tex",
+        ".exe", ".dll", ".so", ".pyc", ".ds_store", ".ini", ".cfg",
+    }
+)  # fmt: skip
+#: The documented rules by which a file is skipped rather than read (README, docs/formats.md).
+SKIP_RULES = {
+    "hidden": "names starting with '.' (files and folders)",
+    "not regular": "FIFOs, devices, sockets, broken links and link loops are never opened",
+    "folder link": "symbolic links to folders are not followed",
+    "documentation": "README*, LICENSE*, answer_key.json",
+    "extension": "unrecognised files with a documentation, image, code or office extension",
+}
+
+
+def _display(path) -> str:
+    """A path as text that can be stored and printed (non-UTF-8 bytes shown as \\xNN)."""
+    text = path.as_posix() if isinstance(path, Path) else str(path)
+    try:
+        text.encode("utf-8")
+        return text
+    except UnicodeEncodeError:
+        raw = os.fsencode(text)
+        return raw.decode("utf-8", "backslashreplace")
+
+
+def _not_regular(path: Path) -> str | None:
+    """Why ``path`` is not a regular file to read, or None when it is one."""
+    try:
+        mode = path.stat().st_mode  # follows links
+    except FileNotFoundError:
+        return "broken symbolic link" if path.is_symlink() else "vanished while listing"
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return "symbolic link loop"
+        return f"cannot stat: {exc.strerror or exc}"
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISFIFO(mode):
+        kind = "a FIFO (named pipe)"
+    elif stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        kind = "a device"
+    elif stat.S_ISSOCK(mode):
+        kind = "a socket"
+    elif stat.S_ISDIR(mode):
+        kind = "a folder"
+    else:
+        kind = "not a regular file"
+    return f"{kind}{' (through a symbolic link)' if path.is_symlink() else ''}, not read"
+
+
+def _not_data_reason(path: Path) -> str | None:
+    """The documented rule by which an unrecognised file is not data, or None."""
+    name = path.name.lower()
+    suffix = Path(name[:-3] if name.endswith(".gz") else name).suffix
+    if suffix in NOT_DATA_EXTENSIONS:
+        return f"not a data file ({suffix} files are not read)"
+    return None
+
+
+def _worker_init(parent_pid: int) -> None:
+    """In a worker process: exit as soon as the ingest's main process is gone."""
+    import threading
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                os._exit(1)
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, name="mpvbench-parent-watch", daemon=True).start()
+
 
 #: Files never treated as data, whatever their content.
 IGNORED_NAMES = {"answer_key.json", "readme.md", "license", "license.md", "license.txt"}
@@ -87,12 +164,13 @@ class FileReport:
 
     path: str
     format: str | None
-    status: str  # new | skipped | failed | ignored | metadata
+    status: str  # ingested | already_ingested | failed | skipped
     rows_read: int = 0
     rows_accepted: int = 0
     rows_quarantined: int = 0
     rows_duplicate: int = 0
     rows_joined: int = 0  # accepted by joining onto another file's readings (included in accepted)
+    rows_skipped: int = 0  # not-data rows by the reader's documented rule
     message: str | None = None
     system_ids: list[str] = field(default_factory=list)
 
@@ -118,8 +196,13 @@ class IngestReport:
 
     @property
     def ok(self) -> bool:
-        """True when no file failed."""
-        return not self.failed
+        """True when no file failed and something is in the store for this path."""
+        return not self.failed and not self.nothing_read
+
+    @property
+    def nothing_read(self) -> bool:
+        """True when no file was ingested now or before: the path held no data at all."""
+        return not any(f.status in ("ingested", "already_ingested") for f in self.files)
 
     @property
     def rows_read(self) -> int:
@@ -137,19 +220,24 @@ class IngestReport:
     def rows_duplicate(self) -> int:
         return sum(f.rows_duplicate for f in self.files)
 
+    @property
+    def rows_skipped(self) -> int:
+        return sum(f.rows_skipped for f in self.files)
+
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["summary"] = {
-            "files_new": self.count("new"),
-            "files_metadata": self.count("metadata"),
-            "files_skipped": self.count("skipped"),
+            "files_ingested": self.count("ingested"),
+            "files_already_ingested": self.count("already_ingested"),
             "files_failed": self.count("failed"),
-            "files_ignored": self.count("ignored"),
+            "files_skipped": self.count("skipped"),
             "rows_read": self.rows_read,
             "rows_accepted": self.rows_accepted,
             "rows_quarantined": self.rows_quarantined,
             "rows_duplicate": self.rows_duplicate,
+            "rows_skipped": self.rows_skipped,
             "systems": self.systems,
+            "nothing_read": self.nothing_read,
         }
         return out
 
@@ -294,6 +382,7 @@ def _compact(chunk: Chunk, inverted: frozenset[str] = frozenset()) -> dict:
     out = {
         "rows_read": chunk.rows_read,
         "rows_joined": getattr(chunk, "rows_joined", 0),
+        "rows_skipped": getattr(chunk, "rows_skipped", 0),
         "rejects": chunk.rejects,
         "cols": None,
         "sid_codes": None,
@@ -346,6 +435,12 @@ class _PartWriter:
 
     def add(self, chunk: Chunk) -> dict:
         """Write one reader chunk; return what the main process needs to de-duplicate it."""
+        try:
+            return self._add(chunk)
+        except OSError as exc:
+            raise StoreWriteError(self.root, exc) from exc
+
+    def _add(self, chunk: Chunk) -> dict:
         info = _compact(chunk, self.inverted)
         cols = info.pop("cols")
         codes, uniques = info.pop("sid_codes"), info.pop("sid_uniques")
@@ -409,15 +504,31 @@ class _PartWriter:
         return rel, offset
 
     def close(self) -> list[str]:
-        for writer in self.writers.values():
-            writer.close()
-        self.writers = {}
+        try:
+            for writer in self.writers.values():
+                writer.close()
+        except OSError as exc:
+            raise StoreWriteError(self.root, exc) from exc
+        finally:
+            self.writers = {}
         return self.written
 
     def remove(self) -> None:
         self.close()
         for rel in self.written:
             (self.root / rel).unlink(missing_ok=True)
+
+
+class StoreWriteError(StoreError):
+    """Writing into the store failed (a full disk, a file size limit): the store's fault, not the
+    raw file's. The whole ingest stops and the store stays as it was."""
+
+    def __init__(self, root: Path, exc: OSError):
+        reason = exc.strerror or str(exc)
+        super().__init__(
+            f"{root}: cannot write to the store ({reason}); the ingest was stopped and the store "
+            "is as it was before it"
+        )
 
 
 def _warm_up() -> None:
@@ -428,13 +539,18 @@ def _warm_up() -> None:
 def _read_in_worker(fmt: str, path: Path, ctx: ReadContext, writer: _PartWriter):
     """Read and write a whole file in a worker process.
 
-    Returns ("ok", [chunk infos], written files) or ("failed", message, []).
+    Returns ("ok", [chunk infos], written files), ("failed", message, []) or
+    ("store-error", message, []).
     """
     from mpvbench.ingest.readers import READERS
 
+    worker_checkpoint(path.name)
     try:
         infos = [writer.add(c) for c in READERS[fmt](path, ctx)]
         return "ok", infos, writer.close()
+    except StoreError as exc:
+        writer.remove()
+        return "store-error", str(exc), []
     except MpvbenchError as exc:
         message = str(exc)
     except (OSError, EOFError, UnicodeError, ValueError, KeyError, TypeError) as exc:
@@ -492,6 +608,9 @@ class _FileState:
     duplicates: list[pd.DataFrame] = field(default_factory=list)
     conflict_rows: dict[int, str] = field(default_factory=dict)  # row -> reason (raw filled later)
     conflict_system: dict[int, str] = field(default_factory=dict)
+    # readings files -> (system, file offsets, stamps, source rows) of rows taken as exact
+    # duplicates by their value fingerprint: their values are compared before they are dropped
+    dup_checks: dict[str, list] = field(default_factory=dict)
     report: FileReport | None = None
     systems: set[str] = field(default_factory=set)
     sha: str = ""
@@ -503,7 +622,7 @@ class _FileState:
 class _Ingest:
     def __init__(
         self,
-        store: Store,
+        tx: Transaction,
         raw_path: Path,
         *,
         fmt,
@@ -516,23 +635,20 @@ class _Ingest:
     ):
         self.workers = workers
         self.parallel_min_bytes = parallel_min_bytes
-        self.store = store
-        self.root_store = store.path
+        self.tx = tx
+        self.store = tx.store
+        self.root_store = tx.root
         self.raw_path = raw_path
         self.root = raw_path if raw_path.is_dir() else raw_path.parent
         self.forced_format = fmt
         self.tz = tz
         self.chunk_rows = chunk_rows
         self.progress = progress
-        self.ingest_id = (
-            f"{datetime.now(timezone.utc):%Y%m%dT%H%M%SZ}-{os.getpid()}-{secrets.token_hex(3)}"
-        )
+        self.ingest_id = tx.id
         self.started_at = pd.Timestamp.now(tz="UTC")
         self.indexes: dict[str, _KeyIndex] = {}
-        self.manifest = read_manifest(self.root_store)
-        self.new_files: dict[str, list[str]] = {
-            t: [] for t in ("readings", "quarantine", "duplicates", "ingests")
-        }
+        self.manifest = tx.manifest
+        self.new_readings: list[str] = []  # readings files this ingest has finished
         self.ingest_rows: list[dict[str, Any]] = []
         self.writers: dict[str, pq.ParquetWriter] = {}  # quarantine, duplicates
         self.systems_config = None
@@ -541,18 +657,64 @@ class _Ingest:
         self.metadata_files: list[Path] = []
 
     # -- discovery ---------------------------------------------------------------------------
-    def candidates(self) -> list[Path]:
+    def candidates(self) -> tuple[list[Path], list[FileReport]]:
+        """Regular files to read, and the reports of everything else under the raw path.
+
+        Hidden files and folders, symbolic links to folders, FIFOs, devices, sockets, broken
+        links and link loops are never opened (reading a FIFO or ``/dev/zero`` would never end):
+        each is reported as skipped with its reason.
+        """
         if not self.raw_path.exists():
             raise IngestError(f"{self.raw_path}: no such file or folder")
-        if self.raw_path.is_file():
-            return [self.raw_path]
-        found = []
-        for dirpath, dirnames, filenames in os.walk(self.raw_path):
-            dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
+        if not self.raw_path.is_dir():
+            kind = _not_regular(self.raw_path)
+            if kind:
+                raise IngestError(f"{self.raw_path}: {kind}; only regular files are read")
+            return [self.raw_path], []
+        found: list[Path] = []
+        others: list[FileReport] = []
+
+        def rel(path: Path) -> str:
+            return _display(path.relative_to(self.root))
+
+        def on_error(exc: OSError) -> None:
+            where = Path(exc.filename) if exc.filename else self.raw_path
+            others.append(
+                FileReport(rel(where), None, "skipped", message=f"cannot list: {exc.strerror}")
+            )
+
+        for dirpath, dirnames, filenames in os.walk(self.raw_path, onerror=on_error):
+            here = Path(dirpath)
+            keep = []
+            for d in sorted(dirnames):
+                if d.startswith("."):
+                    others.append(
+                        FileReport(rel(here / d), None, "skipped", message="hidden folder")
+                    )
+                elif (here / d).is_symlink():
+                    others.append(
+                        FileReport(
+                            rel(here / d),
+                            None,
+                            "skipped",
+                            message="symbolic link to a folder (not followed)",
+                        )
+                    )
+                else:
+                    keep.append(d)
+            dirnames[:] = keep
             for name in filenames:
-                if not name.startswith("."):
-                    found.append(Path(dirpath) / name)
-        return sorted(found, key=lambda p: p.relative_to(self.root).as_posix())
+                path = here / name
+                if name.startswith("."):
+                    others.append(FileReport(rel(path), None, "skipped", message="hidden file"))
+                    continue
+                kind = _not_regular(path)
+                if kind:
+                    others.append(FileReport(rel(path), None, "skipped", message=kind))
+                else:
+                    found.append(path)
+        found.sort(key=lambda p: p.relative_to(self.root).as_posix())
+        return found, others
 
     def load_systems_config(self):
         path = self.systems_file
@@ -591,7 +753,7 @@ class _Ingest:
         index = self.indexes.pop(part, None)
         if index is None:
             index = _KeyIndex()
-            files = self.manifest["readings"] + self.new_files["readings"]
+            files = self.manifest["readings"] + self.new_readings
             for rel in (r for r in files if r.startswith(part + "/")):
                 table = pq.read_table(self.root_store / rel, columns=["ts", *VALUE_COLUMNS])
                 cols = {c: table[c].to_numpy() for c in VALUE_COLUMNS}
@@ -611,6 +773,7 @@ class _Ingest:
         report.rows_read += info["rows_read"]
         report.rows_accepted += info["rows_joined"]
         report.rows_joined += info["rows_joined"]
+        report.rows_skipped += info.get("rows_skipped", 0)
         if len(info["rejects"]):
             state.rejects.append(info["rejects"])
             report.rows_quarantined += len(info["rejects"])
@@ -659,6 +822,9 @@ class _Ingest:
                     )
                 )
                 report.rows_duplicate += int(duplicate.sum())
+                state.dup_checks.setdefault(info["rel"], []).append(
+                    (sid, info["offset"] + order[duplicate], ts_s[duplicate], rows[duplicate])
+                )
             if conflict.any():
                 first_row = rows[group_start]
                 for i in np.flatnonzero(conflict):
@@ -689,10 +855,14 @@ class _Ingest:
         state.systems.add(sid)
 
     def discard(self, state: _FileState) -> None:
+        """Forget a file's partial results (its part files, its keys in the indexes)."""
         if state.part_writer is not None:
             state.part_writer.remove()
-        for rel in state.written:
-            (self.root_store / rel).unlink(missing_ok=True)
+            state.part_writer = None
+        prefix = f"{self.ingest_id}-{state.index:05d}"
+        for path in (self.root_store / "readings").rglob(f"{prefix}*"):
+            path.unlink(missing_ok=True)  # also files a dead worker left behind
+        state.written = []
         for index in self.indexes.values():
             index.drop(state.index)
 
@@ -704,6 +874,8 @@ class _Ingest:
             table = pq.read_table(path, schema=_WRITE_SCHEMA)
             keep = np.ones(table.num_rows, dtype=bool)
             keep[np.concatenate(drops)] = False
+            if rel in state.dup_checks:
+                self._verify_duplicates(state, rel, table, keep)
             if keep.any():
                 tmp = path.with_name(path.name + ".tmp")
                 pq.write_table(table.filter(pa.array(keep)), tmp, **READINGS_PARQUET_OPTIONS)
@@ -712,8 +884,8 @@ class _Ingest:
                 path.unlink()
                 state.written.remove(rel)
         for rel in state.written:
-            fsync_path(self.root_store / rel)
-        self.new_files["readings"].extend(state.written)
+            self.tx.add_file("readings", rel)
+        self.new_readings.extend(state.written)
         self.evict_indexes()
         frames = list(state.rejects)
         if state.conflict_rows:
@@ -762,15 +934,70 @@ class _Ingest:
             self._append("duplicates", table)
         checkpoint("file finished")
 
+    def _verify_duplicates(self, state: _FileState, rel: str, table: pa.Table, keep) -> None:
+        """Compare the values of rows taken as exact duplicates with those of the readings they
+        repeat; a row whose values differ (two values with the same 64-bit fingerprint) becomes a
+        conflicting reading."""
+        import pyarrow.compute as pc
+
+        checks = state.dup_checks.pop(rel)
+        offsets = np.concatenate([c[1] for c in checks])
+        stamps = np.concatenate([c[2] for c in checks])
+        rows = np.concatenate([c[3] for c in checks])
+        sid = checks[0][0]
+        mine = {c: table[c].to_numpy(zero_copy_only=False)[offsets] for c in VALUE_COLUMNS}
+        wanted = pa.array(np.unique(stamps), pa.int64())
+        part = str(Path(rel).parent.as_posix())
+        sources = [
+            self.root_store / r
+            for r in self.manifest["readings"] + self.new_readings
+            if r.startswith(part + "/")
+        ]
+        winners: dict[int, tuple] = {}
+        frames = [table.filter(pa.array(keep))] if keep.any() else []
+        frames += [pq.read_table(f, columns=["ts", *VALUE_COLUMNS]) for f in sources]
+        for frame in frames:
+            ts = frame["ts"].cast(pa.int64())
+            sel = frame.filter(pc.is_in(ts, value_set=wanted))
+            if not sel.num_rows:
+                continue
+            sel_ts = sel["ts"].cast(pa.int64()).to_numpy()
+            vals = [sel[c].to_numpy(zero_copy_only=False).astype(np.float64) for c in VALUE_COLUMNS]
+            for i, t in enumerate(sel_ts):
+                winners.setdefault(int(t), tuple(v[i] for v in vals))
+        bad = []
+        for i, t in enumerate(stamps):
+            theirs = winners.get(int(t))
+            if theirs is None:
+                continue
+            for col, other in zip(VALUE_COLUMNS, theirs):
+                a = float(mine[col][i]) if mine[col][i] is not None else np.nan
+                if not (a == other or (np.isnan(a) and np.isnan(other))):
+                    bad.append(i)
+                    break
+        if not bad:
+            return
+        bad_rows = {int(rows[i]) for i in bad}
+        for i in bad:
+            when = pd.Timestamp(int(stamps[i]), unit="us", tz="UTC").isoformat()
+            state.conflict_rows[int(rows[i])] = (
+                f"conflicting reading: other values for system {sid!r} at {when} are already "
+                "accepted"
+            )
+            state.conflict_system[int(rows[i])] = sid
+        state.duplicates = [
+            d[~d["source_row"].isin(bad_rows) | (d["system_id"] != sid)] for d in state.duplicates
+        ]
+        state.report.rows_duplicate -= len(bad_rows)
+        state.report.rows_quarantined += len(bad_rows)
+
     def _append(self, name: str, table: pa.Table) -> None:
         """Append rows to this ingest's one file of the quarantine or duplicates table."""
         writer = self.writers.get(name)
         if writer is None:
-            rel = f"{name}/{self.ingest_id}.parquet"
-            (self.root_store / name).mkdir(parents=True, exist_ok=True)
-            writer = pq.ParquetWriter(self.root_store / rel, table.schema, **PARQUET_OPTIONS)
+            path = self.tx.new_file(name)
+            writer = pq.ParquetWriter(path, table.schema, **PARQUET_OPTIONS)
             self.writers[name] = writer
-            self.new_files[name].append(rel)
         writer.write_table(table)
 
     def part_writer(self, state: _FileState, *, checkpoints: bool = True) -> _PartWriter:
@@ -802,20 +1029,45 @@ class _Ingest:
         )
 
     # -- the whole run -------------------------------------------------------------------------
-    def run(self) -> IngestReport:
-        t0 = time.perf_counter()
-        from mpvbench.ingest.detect import detect_format
-
-        files = self.candidates()
-        self.load_systems_config()
-        done = {}
+    def _previous(self) -> tuple[dict[str, str], set[tuple[str, str, str]]]:
+        """Content already ingested (sha256 -> path), and files already recorded as skipped."""
+        done: dict[str, str] = {}
+        recorded: set[tuple[str, str, str]] = set()
         for rel in self.manifest["ingests"]:
             table = pq.read_table(self.root_store / rel, columns=["sha256", "path", "status"])
             for sha, path, status in zip(*(table[c].to_pylist() for c in table.column_names)):
                 if status == "ok":
                     done.setdefault(sha, path)
-        reports: list[FileReport] = []
-        total = sum(p.stat().st_size for p in files)
+                elif status == "skipped":
+                    recorded.add((sha, path, status))
+        return done, recorded
+
+    def _start_pool(self):
+        import multiprocessing
+
+        pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=self.workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_worker_init,
+            initargs=(os.getpid(),),
+        )
+        for _ in range(self.workers):  # start the workers while the files are hashed
+            pool.submit(_warm_up)
+        return pool
+
+    def run(self) -> IngestReport:
+        t0 = time.perf_counter()
+        from mpvbench.ingest.detect import detect_format
+
+        files, reports = self.candidates()
+        self.load_systems_config()
+        done, self.recorded = self._previous()
+        total = 0
+        for path in files:
+            try:
+                total += path.stat().st_size
+            except OSError:
+                pass
         bar = None
         if self.progress is True or (self.progress is None and sys.stderr.isatty()):
             from tqdm import tqdm
@@ -825,16 +1077,10 @@ class _Ingest:
         seen_this_run: dict[str, str] = {}
         pool = None
         if self.workers > 1 and len(files) > 1 and total >= self.parallel_min_bytes:
-            import multiprocessing
-
-            pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn")
-            )
-            for _ in range(self.workers):  # start the workers while the files are hashed
-                pool.submit(_warm_up)
+            pool = self._start_pool()
         planned: list[FileReport | _FileState] = []
         for i, path in enumerate(files):
-            rel = path.relative_to(self.root).as_posix()
+            rel = _display(path.relative_to(self.root))
             planned.append(self._plan(i, path, rel, done, seen_this_run, detect_format))
         jobs = [p for p in planned if isinstance(p, _FileState)]
         for job in jobs:
@@ -843,40 +1089,45 @@ class _Ingest:
             pool.shutdown(wait=False, cancel_futures=True)
             pool = None
         futures: dict[int, Any] = {}
+        position = {id(job): k for k, job in enumerate(jobs)}
         try:
             ahead = 0
             for item in planned:
                 if isinstance(item, FileReport):
                     reports.append(item)
                     continue
-                if pool is None:
+                k = position[id(item)]
+                result = None
+                if pool is not None:
+                    try:
+                        while ahead < len(jobs) and ahead < k + self.workers + 1:
+                            job = jobs[ahead]
+                            if job.size <= _WORKER_MAX_BYTES:
+                                futures[ahead] = pool.submit(
+                                    _read_in_worker,
+                                    job.fmt,
+                                    job.path,
+                                    job.ctx,
+                                    self.part_writer(job, checkpoints=False),
+                                )
+                            ahead += 1
+                        future = futures.pop(k, None)
+                        if future is not None:
+                            result = future.result()
+                    except concurrent.futures.process.BrokenProcessPool:
+                        log.warning(
+                            "a worker process died while reading %s; reading the remaining "
+                            "files in this process",
+                            item.rel,
+                        )
+                        pool.shutdown(wait=False, cancel_futures=True)
+                        pool, futures, result = None, {}, None
+                        for job in jobs[k:]:  # partial files of the dead workers
+                            self.discard(job)
+                if result is None:  # no pool, too large to send whole, or the pool died
                     reports.append(self._read(item, self._local_chunks(item)))
                 else:
-                    while ahead < len(jobs) and ahead < jobs.index(item) + self.workers + 1:
-                        job = jobs[ahead]
-                        if job.size <= _WORKER_MAX_BYTES:
-                            futures[ahead] = pool.submit(
-                                _read_in_worker,
-                                job.fmt,
-                                job.path,
-                                job.ctx,
-                                self.part_writer(job, checkpoints=False),
-                            )
-                        ahead += 1
-                    k = jobs.index(item)
-                    future = futures.pop(k, None)
-                    if future is None:  # too large to send whole: stream it here
-                        reports.append(self._read(item, self._local_chunks(item)))
-                    else:
-                        try:
-                            result = future.result()
-                        except concurrent.futures.process.BrokenProcessPool as exc:
-                            raise IngestError(
-                                "a worker process died while reading "
-                                f"{item.rel} (with workers > 1, a script must guard its entry "
-                                "point with `if __name__ == '__main__':`; or use workers=1)"
-                            ) from exc
-                        reports.append(self._read(item, result))
+                    reports.append(self._read(item, result))
                 if bar is not None:
                     bar.update(item.size)
         finally:
@@ -884,11 +1135,17 @@ class _Ingest:
                 pool.shutdown(wait=True, cancel_futures=True)
             if bar is not None:
                 bar.close()
-            for writer in self.writers.values():
-                writer.close()
-        systems_rel = self.write_systems(reports)
-        committed = self.commit(systems_rel)
-        n_systems = len(self.store.systems()) if committed or self.manifest["systems"] else 0
+            try:
+                for writer in self.writers.values():
+                    writer.close()
+            except OSError as exc:
+                raise StoreWriteError(self.root_store, exc) from exc
+        try:
+            self.write_systems(reports)
+            committed = self.commit()
+        except OSError as exc:
+            raise StoreWriteError(self.root_store, exc) from exc
+        n_systems = len(self.store.systems()) if self.store.exists else 0
         return IngestReport(
             ingest_id=self.ingest_id,
             store=str(self.root_store),
@@ -899,46 +1156,74 @@ class _Ingest:
             seconds=time.perf_counter() - t0,
         )
 
+    def _skip(self, path: Path, rel: str, sha: str, size: int, message: str) -> FileReport:
+        """A file skipped as not-data: recorded in ``ingests`` once, reported every time."""
+        report = FileReport(rel, None, "skipped", message=message)
+        key = (sha, _display(path.resolve()), "skipped")
+        if key not in self.recorded:
+            self.recorded.add(key)
+            self._ingest_row(path, sha, size, None, report)
+        return report
+
     def _plan(self, i, path, rel, done, seen_this_run, detect_format) -> FileReport | _FileState:
-        """Classify one file: a final report (ignored, skipped, metadata) or a file to read."""
-        if path.name.lower() in IGNORED_NAMES:
-            return FileReport(rel, None, "ignored", message="not a data file")
+        """Classify one file: a final report (skipped, already ingested, metadata, failed) or a
+        file to read."""
         try:
             sha, size = _sha256(path)
         except OSError as exc:
             return FileReport(rel, None, "failed", message=f"cannot read: {exc.strerror or exc}")
+        if path.name.lower() in IGNORED_NAMES:
+            return self._skip(path, rel, sha, size, "not a data file (documentation or answer key)")
         try:
             fmt = detect_format(path)
-        except (OSError, EOFError, UnicodeError) as exc:
+        except (OSError, EOFError, UnicodeError, ValueError, RecursionError) as exc:
             fmt = None
-            detect_error = str(exc)
+            detect_error = f"{type(exc).__name__}: {exc}"[:200]
         else:
             detect_error = None
         if fmt == "systems-toml" or path.name == "systems.toml":
             fmt = "systems-toml"
         elif self.forced_format and fmt not in METADATA_FORMATS:
             fmt = self.forced_format
-        elif fmt is None and self.systems_config is not None:
+        elif self.systems_config is not None:
             sid = self.systems_config.match_file(rel)
             forced = (self.systems_config.systems.get(sid) or {}).get("format") if sid else None
-            fmt = forced
+            if forced is None and sid is None and fmt not in METADATA_FORMATS:
+                parts = Path(rel).parts
+                if len(parts) > 1:  # the folder convention raw/<system_id>/...
+                    forced = (self.systems_config.systems.get(parts[0]) or {}).get("format")
+            if forced:
+                fmt = forced
         if fmt in METADATA_FORMATS:
             if fmt == "mpvbench-metadata":
                 self.metadata_files.append(path)
-            status = "skipped" if sha in done else "metadata"
-            if status == "metadata":
-                self._ingest_row(path, sha, size, fmt, FileReport(rel, fmt, "ok"))
-            return FileReport(rel, fmt, status, message=None)
+            if sha in done:
+                return FileReport(
+                    rel, fmt, "already_ingested", message=f"already ingested as {done[sha]}"
+                )
+            report = FileReport(rel, fmt, "ingested", message="metadata")
+            self._ingest_row(path, sha, size, fmt, report)
+            return report
         if fmt is None:
+            reason = _not_data_reason(path)
+            if reason is not None:
+                return self._skip(path, rel, sha, size, reason)
             msg = "not a supported format" + (f" ({detect_error})" if detect_error else "")
-            return FileReport(rel, None, "ignored", message=msg)
+            msg += "; see docs/formats.md, or map its columns in systems.toml (generic-csv)"
+            report = FileReport(rel, None, "failed", message=msg)
+            self._ingest_row(path, sha, size, None, report)
+            return report
         if sha in done:
-            return FileReport(rel, fmt, "skipped", message=f"already ingested as {done[sha]}")
+            return FileReport(
+                rel, fmt, "already_ingested", message=f"already ingested as {done[sha]}"
+            )
         if sha in seen_this_run:
-            return FileReport(rel, fmt, "skipped", message=f"same content as {seen_this_run[sha]}")
+            return FileReport(
+                rel, fmt, "already_ingested", message=f"same content as {seen_this_run[sha]}"
+            )
         seen_this_run[sha] = rel
         state = _FileState(index=i, path=path.resolve(), rel=rel, fmt=fmt)
-        state.report = FileReport(rel, fmt, "new")
+        state.report = FileReport(rel, fmt, "ingested")
         state.sha, state.size, state.raw_path = sha, size, path
         return state
 
@@ -950,6 +1235,8 @@ class _Ingest:
             if isinstance(result, tuple):  # from a worker process (see _read_in_worker)
                 status, payload, written = result
                 state.written = list(written)
+                if status == "store-error":
+                    raise StoreError(payload)
                 if status == "failed":
                     raise IngestError(payload)
                 result = payload
@@ -957,25 +1244,34 @@ class _Ingest:
                 self.process_chunk(state, chunk)
                 if self.progress is not None:
                     self.progress.set_postfix_str(rel[-40:], refresh=False)
+        except StoreError:
+            self.discard(state)
+            raise
         except MpvbenchError as exc:
             message = str(exc)
         except (OSError, EOFError, UnicodeError, ValueError, KeyError, TypeError) as exc:
             message = f"{type(exc).__name__}: {exc}"
+        except RecursionError:
+            message = "nested too deeply to be read"
         if message is not None:
             self.discard(state)
             report = FileReport(rel, fmt, "failed", message=message)
             self._ingest_row(path, state.sha, state.size, fmt, report)
             return report
-        self.finish_file(state)
+        try:
+            self.finish_file(state)
+        except OSError as exc:
+            raise StoreWriteError(self.root_store, exc) from exc
         state.report.system_ids = sorted(state.systems)
         self._ingest_row(path, state.sha, state.size, fmt, state.report)
         return state.report
 
     def _ingest_row(self, path: Path, sha: str, size: int, fmt: str | None, report: FileReport):
+        status = {"failed": "failed", "skipped": "skipped"}.get(report.status, "ok")
         self.ingest_rows.append(
             {
                 "ingest_id": self.ingest_id,
-                "path": path.resolve().as_posix(),
+                "path": _display(path.resolve()),
                 "sha256": sha,
                 "size_bytes": size,
                 "format": fmt,
@@ -984,14 +1280,15 @@ class _Ingest:
                 "rows_quarantined": report.rows_quarantined,
                 "rows_duplicate": report.rows_duplicate,
                 "rows_joined": report.rows_joined,
-                "status": "failed" if report.status == "failed" else "ok",
+                "rows_skipped": report.rows_skipped,
+                "status": status,
                 "message": report.message,
                 "started_at": self.started_at,
             }
         )
 
-    def write_systems(self, reports: list[FileReport]) -> str | None:
-        """Write a new systems table when metadata or systems changed; return its path."""
+    def write_systems(self, reports: list[FileReport]) -> None:
+        """Stage a new systems table when metadata or systems changed."""
         from mpvbench.ingest.metadata import build_systems_table, parse_mpvbench_metadata
 
         old = self.store.systems() if self.manifest["systems"] else None
@@ -1002,8 +1299,11 @@ class _Ingest:
                 meta = parse_mpvbench_metadata(self.metadata_files)
             except MpvbenchError as exc:
                 for report in reports:
-                    if report.format == "mpvbench-metadata" and report.status == "metadata":
+                    if report.format == "mpvbench-metadata" and report.status == "ingested":
                         report.status, report.message = "failed", str(exc)
+                for row in self.ingest_rows:
+                    if row["format"] == "mpvbench-metadata" and row["status"] == "ok":
+                        row["status"], row["message"] = "failed", str(exc)
         new = build_systems_table(meta, self.systems_config)
         seen = {sid for r in reports for sid in r.system_ids}
         frames = [f for f in (old, new) if f is not None and len(f)]
@@ -1026,71 +1326,22 @@ class _Ingest:
                 preserve_index=False,
             )
             if old_table.equals(table):
-                return None
+                return
         if not len(table):
-            return None
-        rel = f"systems/{self.ingest_id}.parquet"
-        (self.root_store / "systems").mkdir(parents=True, exist_ok=True)
-        pq.write_table(table, self.root_store / rel)
-        fsync_path(self.root_store / rel)
-        checkpoint("systems written")
-        return rel
+            return
+        self.tx.replace("systems", table)
 
-    def commit(self, systems_rel: str | None) -> bool:
-        manifest = dict(self.manifest)
-        has_new = any(self.new_files.values()) or self.ingest_rows or systems_rel
-        if not has_new:
-            return False
+    def commit(self) -> bool:
+        """Stage the ingests table and commit the transaction; False when nothing changed."""
         if self.ingest_rows:
-            rel = f"ingests/{self.ingest_id}.parquet"
-            (self.root_store / "ingests").mkdir(parents=True, exist_ok=True)
             frame = pd.DataFrame(self.ingest_rows)
             table = pa.Table.from_pandas(frame, schema=_schema.INGESTS, preserve_index=False)
-            pq.write_table(table, self.root_store / rel)
-            fsync_path(self.root_store / rel)
-            checkpoint("ingests written")
-            self.new_files["ingests"].append(rel)
-        for name in ("quarantine", "duplicates"):
-            for rel in self.new_files[name]:
-                fsync_path(self.root_store / rel)
-        for table, rels in self.new_files.items():
-            manifest[table] = list(manifest[table]) + rels
-        if systems_rel:
-            manifest["systems"] = systems_rel
-        manifest["generation"] = int(manifest["generation"]) + 1
-        manifest["last_ingest"] = self.ingest_id
-        for folder in {Path(r).parent for rels in self.new_files.values() for r in rels}:
-            fsync_path(self.root_store / folder)
-        write_manifest(self.root_store, manifest)
-        self.manifest = manifest
-        write_catalog(self.store)
-        return True
-
-
-def write_catalog(store: Store) -> None:
-    """(Re)write ``catalog.duckdb``: persistent DuckDB views over the committed files.
-
-    The catalog is derived from the manifest and replaced atomically; the Python API does not
-    need it (it builds the same views in memory), it is there for the ``duckdb`` command line.
-    """
-    import duckdb
-
-    from mpvbench.store import VIEWS, view_sql
-
-    manifest = store.manifest
-    tmp = store.path / "catalog.duckdb.tmp"
-    tmp.unlink(missing_ok=True)
-    con = duckdb.connect(str(tmp))
-    try:
-        for name in VIEWS:
-            entries = [manifest["systems"]] if name == "systems" else manifest[name]
-            files = [str((store.path / rel).resolve()) for rel in entries if rel]
-            con.execute(view_sql(name, files))
-        con.execute("CHECKPOINT")
-    finally:
-        con.close()
-    checkpoint("catalog written")
-    os.replace(tmp, store.path / "catalog.duckdb")
+            self.tx.append("ingests", table)
+        if not self.tx.has_changes:
+            self.tx.abort()
+            return False
+        self.tx.set("last_ingest", self.ingest_id)
+        return self.tx.commit()
 
 
 def ingest(
@@ -1105,6 +1356,7 @@ def ingest(
     progress: bool | None = None,
     workers: int | None = None,
     parallel_min_bytes: int = 64 * 2**20,
+    on_wait: Callable[[str], None] | None = None,
 ) -> IngestReport:
     """Read every supported file under ``raw_path`` into the store, atomically.
 
@@ -1135,6 +1387,8 @@ def ingest(
     parallel_min_bytes : int
         Use worker processes only when the files to read add up to at least this many bytes
         (starting workers costs about a second).
+    on_wait : callable, optional
+        Called with a message (who holds the lock) when another writer holds the store.
 
     Returns
     -------
@@ -1155,44 +1409,21 @@ def ingest(
                 "'Europe/Berlin' or a fixed offset such as 'Etc/GMT-1')"
             ) from exc
     store = store if isinstance(store, Store) else open_store(store)
-    root = store.path
-    if root.exists() and not root.is_dir():
-        raise StoreError(f"{root} exists and is not a folder")
-    root.mkdir(parents=True, exist_ok=True)
-    lock = FileLock(str(root / ".lock"))
-    pid_file = root / ".lock.pid"
+    if lock_timeout < 0:
+        raise IngestError(f"lock_timeout must be >= 0 s, got {lock_timeout:g}")
     try:
-        lock.acquire(timeout=lock_timeout)
-    except Timeout as exc:
-        holder = pid_file.read_text().strip() if pid_file.exists() else "another process"
-        raise StoreLockedError(
-            f"{root} is locked by an ingest in process {holder}; waited {lock_timeout:g} s "
-            "(try again when it has finished)"
-        ) from exc
-    try:
-        pid_file.write_text(str(os.getpid()))
-        manifest = read_manifest(root)
-        remove_orphans(root, manifest)
-        for stale in ("catalog.duckdb.tmp", "catalog.duckdb.tmp.wal"):
-            (root / stale).unlink(missing_ok=True)
-        catalog = root / "catalog.duckdb"
-        if manifest["generation"] and (
-            not catalog.exists()
-            or catalog.stat().st_mtime < (root / "manifest.json").stat().st_mtime
-        ):
-            write_catalog(store)  # a crash after the last commit left it stale
-        job = _Ingest(
-            store,
-            Path(raw_path),
-            fmt=format,
-            tz=tz,
-            systems_file=systems_file,
-            chunk_rows=chunk_rows,
-            progress=progress,
-            workers=max(1, int(workers or 1)),
-            parallel_min_bytes=parallel_min_bytes,
-        )
-        return job.run()
-    finally:
-        pid_file.unlink(missing_ok=True)
-        lock.release()
+        with store.transaction(lock_timeout=lock_timeout, purpose="ingest", on_wait=on_wait) as tx:
+            job = _Ingest(
+                tx,
+                Path(raw_path),
+                fmt=format,
+                tz=tz,
+                systems_file=systems_file,
+                chunk_rows=chunk_rows,
+                progress=progress,
+                workers=max(1, int(workers or 1)),
+                parallel_min_bytes=parallel_min_bytes,
+            )
+            return job.run()
+    except OSError as exc:  # the store's own files: a full disk, a size limit, permissions
+        raise StoreWriteError(store.path, exc) from exc

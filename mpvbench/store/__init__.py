@@ -9,37 +9,45 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import duckdb
 import pandas as pd
-import pyarrow as pa
 import pyarrow.parquet as pq
 
 from mpvbench import _schema
 from mpvbench.errors import StoreError
-from mpvbench.store._files import read_manifest
+from mpvbench.store._files import (
+    JOURNAL_DIR,
+    MANIFEST,
+    TABLE_DIRS,
+    committed_files,
+    partition_dir,
+    read_manifest,
+    table_files,
+)
+from mpvbench.store._txn import Transaction
+from mpvbench.store._views import VIEWS, create_views, sql_str, view_sql
 
-__all__ = ["Store", "open_store", "default_store_path", "VIEWS"]
+__all__ = [
+    "Store",
+    "Transaction",
+    "open_store",
+    "default_store_path",
+    "partition_dir",
+    "VIEWS",
+    "view_sql",
+    "sql_str",
+    "READ_ONLY_STATEMENTS",
+]
 
-#: DuckDB views of a store and the Arrow schema of each.
-VIEWS: dict[str, pa.Schema] = {
-    "readings": _schema.READINGS,
-    "systems": _schema.SYSTEMS,
-    "quarantine": _schema.QUARANTINE,
-    "duplicates": _schema.DUPLICATES,
-    "ingests": _schema.INGESTS,
-}
-
-_DUCK_TYPES = {
-    pa.string(): "VARCHAR",
-    pa.float64(): "DOUBLE",
-    pa.int64(): "BIGINT",
-    pa.bool_(): "BOOLEAN",
-    _schema.UTC_TS: "TIMESTAMPTZ",
-}
+#: Statement types that ``Store.sql`` runs: queries only. Everything else (``COPY``, ``ATTACH``,
+#: ``CREATE``, ``INSERT``, ``EXPORT``, ``SET``, ``INSTALL``/``LOAD``, ``PRAGMA``, ``CALL``) is refused.
+READ_ONLY_STATEMENTS = frozenset({"SELECT", "EXPLAIN"})
 
 
 def default_store_path() -> Path:
@@ -47,22 +55,20 @@ def default_store_path() -> Path:
     return Path(os.environ.get("MPVBENCH_STORE") or "mpvbench-store")
 
 
-def _sql_str(text: str) -> str:
-    return "'" + text.replace("'", "''") + "'"
-
-
-def view_sql(name: str, files: Sequence[str]) -> str:
-    """``CREATE VIEW`` statement of one table over the given Parquet files (absolute paths)."""
-    schema = VIEWS[name]
-    if not files:
-        cols = ", ".join(f"CAST(NULL AS {_DUCK_TYPES[f.type]}) AS {f.name}" for f in schema)
-        return f"CREATE OR REPLACE VIEW {name} AS SELECT {cols} WHERE false"
-    listing = ", ".join(_sql_str(f) for f in files)
-    cols = ", ".join(f.name for f in schema)
-    return (
-        f"CREATE OR REPLACE VIEW {name} AS SELECT {cols} FROM read_parquet([{listing}], "
-        "hive_partitioning = false, union_by_name = true)"
-    )
+def check_read_only(query: str) -> None:
+    """Raise :class:`StoreError` unless every statement of ``query`` only reads."""
+    try:
+        statements = duckdb.extract_statements(query)
+    except duckdb.Error as exc:
+        raise StoreError(f"query failed: {exc}".splitlines()[0]) from exc
+    for statement in statements:
+        kind = statement.type.name
+        if kind not in READ_ONLY_STATEMENTS:
+            raise StoreError(
+                f"{kind} statements are not allowed: queries over the store are read-only "
+                "(SELECT, WITH, FROM, DESCRIBE, SUMMARIZE, EXPLAIN); to save a result, use "
+                "`mpvbench query ... --format csv > file.csv` or pandas"
+            )
 
 
 class Store:
@@ -72,13 +78,30 @@ class Store:
     ----------
     path : str or Path
         The store folder. It need not exist for reading (an empty store then has empty tables);
-        :meth:`ingest` creates it.
+        the first write (an ingest) creates it.
+    allow_paths : sequence of path, optional
+        Files or folders outside the store that :meth:`sql` may read as well (for example a
+        CSV of your own to join with the readings). By default queries read only the store.
+
+    Notes
+    -----
+    Queries are read-only: :meth:`sql` runs only ``SELECT``-like statements, on a DuckDB
+    connection that cannot reach files outside the store (``enable_external_access = false``
+    with the store folder and ``allow_paths`` as the only allowed places, configuration locked).
+    Writes go through :meth:`transaction`.
     """
 
-    def __init__(self, path: str | os.PathLike[str]):
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        allow_paths: Sequence[str | os.PathLike[str]] = (),
+    ):
         self.path = Path(path)
+        self.allow_paths = [Path(p) for p in allow_paths]
         self._con: duckdb.DuckDBPyConnection | None = None
         self._generation: int | None = None
+        self._tmpdir: str | None = None
 
     def __repr__(self) -> str:
         return f"Store({str(self.path)!r})"
@@ -91,36 +114,100 @@ class Store:
             raise StoreError(f"{self.path} is not a folder")
         return read_manifest(self.path)
 
+    @property
+    def exists(self) -> bool:
+        """True when the folder holds a committed store."""
+        return (self.path / MANIFEST).is_file()
+
     def files(self, table: str) -> list[Path]:
         """Absolute paths of the committed Parquet files of one table."""
-        manifest = self.manifest
-        entries = [manifest["systems"]] if table == "systems" else manifest[table]
-        return [(self.path / rel).resolve() for rel in entries if rel]
+        if table not in VIEWS:
+            raise StoreError(f"unknown table {table!r}; known: {', '.join(VIEWS)}")
+        return [(self.path / rel).resolve() for rel in table_files(self.manifest, table)]
+
+    def transaction(
+        self,
+        *,
+        lock_timeout: float = 600.0,
+        purpose: str = "write",
+        on_wait: Callable[[str], None] | None = None,
+    ) -> Transaction:
+        """A write transaction (holds the store's lock); see :mod:`mpvbench.store._txn`.
+
+        >>> with store.transaction(purpose="validate") as tx:   # doctest: +SKIP
+        ...     tx.replace("flags", table)
+        ...     tx.commit()
+
+        Parameters
+        ----------
+        lock_timeout : float
+            Seconds to wait for another writer [s].
+        purpose : str
+            What the transaction does, shown to a process that waits for the lock.
+        on_wait : callable, optional
+            Called with a message when the lock is busy and the transaction starts waiting.
+        """
+        self.close()
+        return Transaction(self, lock_timeout=lock_timeout, purpose=purpose, on_wait=on_wait)
 
     def connection(self) -> duckdb.DuckDBPyConnection:
-        """An in-memory DuckDB connection with the store's views, refreshed after each commit."""
+        """A read-only in-memory DuckDB connection with the store's views.
+
+        A new connection is made after each commit (the files it may read are fixed when it is
+        made). It reads only the store folder and ``allow_paths``.
+        """
         manifest = self.manifest
-        if self._con is None:
-            self._con = duckdb.connect()
-            self._con.execute("SET TimeZone = 'UTC'")
-        if self._generation != manifest["generation"]:
-            for name in VIEWS:
-                entries = [manifest["systems"]] if name == "systems" else manifest[name]
-                files = [str((self.path / rel).resolve()) for rel in entries if rel]
-                self._con.execute(view_sql(name, files))
-            self._generation = manifest["generation"]
-        return self._con
+        if self._con is not None and self._generation == manifest["generation"]:
+            return self._con
+        self.close()
+        self._tmpdir = tempfile.mkdtemp(prefix="mpvbench-duckdb-")
+        con = duckdb.connect()
+        try:
+            con.execute("SET TimeZone = 'UTC'")
+            con.execute(f"SET temp_directory = {sql_str(self._tmpdir)}")
+            allowed = [str(self.path.resolve()) + os.sep]
+            allowed += [str(p.resolve()) + (os.sep if p.is_dir() else "") for p in self.allow_paths]
+            dirs = [a for a in allowed if a.endswith(os.sep)]
+            files = [a for a in allowed if not a.endswith(os.sep)]
+            con.execute(f"SET allowed_directories = [{', '.join(map(sql_str, dirs))}]")
+            if files:
+                con.execute(f"SET allowed_paths = [{', '.join(map(sql_str, files))}]")
+            con.execute("SET enable_external_access = false")
+            con.execute("SET autoinstall_known_extensions = false")
+            con.execute("SET autoload_known_extensions = false")
+            create_views(con, self.path, manifest)
+            con.execute("SET lock_configuration = true")
+        except BaseException:
+            con.close()
+            raise
+        self._con = con
+        self._generation = manifest["generation"]
+        return con
 
     def close(self) -> None:
         if self._con is not None:
             self._con.close()
             self._con = None
             self._generation = None
+        if self._tmpdir is not None:
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            self._tmpdir = None
+
+    def __del__(self) -> None:  # pragma: no cover - interpreter shutdown order varies
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001
+            pass
 
     # -- queries -----------------------------------------------------------------------------
     def sql(self, query: str, params: Sequence[Any] | None = None) -> pd.DataFrame:
-        """Run SQL over the views ``readings``, ``systems``, ``quarantine``, ``duplicates``,
-        ``ingests`` and return a pandas DataFrame."""
+        """Run a read-only SQL query over the store's views and return a pandas DataFrame.
+
+        Views: ``readings``, ``systems``, ``quarantine``, ``duplicates``, ``ingests``,
+        ``flags``, ``profiles`` (see the README for their columns). Only ``SELECT``-like
+        statements run; files outside the store cannot be read (see ``allow_paths``).
+        """
+        check_read_only(query)
         try:
             rel = self.connection().execute(query, params or [])
             if rel.description is None:
@@ -128,6 +215,12 @@ class Store:
             return rel.df()
         except duckdb.Error as exc:
             raise StoreError(f"query failed: {exc}".splitlines()[0]) from exc
+
+    def table(self, name: str) -> pd.DataFrame:
+        """A whole table as a DataFrame."""
+        if name not in VIEWS:
+            raise StoreError(f"unknown table {name!r}; known: {', '.join(VIEWS)}")
+        return self.sql(f"SELECT * FROM {name}")
 
     def readings(
         self,
@@ -155,8 +248,11 @@ class Store:
         if isinstance(system_ids, str):
             system_ids = [system_ids]
         if system_ids is not None:
-            where.append(f"system_id IN ({', '.join('?' for _ in system_ids)})")
-            params.extend(system_ids)
+            if not system_ids:
+                where.append("false")
+            else:
+                where.append(f"system_id IN ({', '.join('?' for _ in system_ids)})")
+                params.extend(system_ids)
         for bound, op in ((start, ">="), (end, "<")):
             if bound is not None:
                 ts = pd.Timestamp(bound)
@@ -182,21 +278,18 @@ class Store:
         """One row per raw file and ingest."""
         return self.sql("SELECT * FROM ingests ORDER BY started_at, path")
 
-    # -- writing -----------------------------------------------------------------------------
-    def ingest(self, raw_path: str | os.PathLike[str], **options: Any):
-        """Ingest a file or folder of raw files; see :func:`mpvbench.ingest.ingest`."""
-        from mpvbench.ingest.pipeline import ingest
+    def flags(self) -> pd.DataFrame:
+        """Flagged periods of the last validation, sorted by system, check and start."""
+        return self.sql('SELECT * FROM flags ORDER BY system_id, "check", start')
 
-        return ingest(raw_path, store=self, **options)
-
+    # -- integrity ---------------------------------------------------------------------------
     def leftovers(self) -> list[str]:
-        """Files of an interrupted write that no manifest lists (removed by the next ingest).
+        """Files in the store's folders that the manifest does not list.
 
-        They are invisible to every query; their presence after a crash is expected.
+        Files of an interrupted transaction (its journal is in ``.txn/``) are removed by the
+        next write; any other unlisted file is not the store's and is never removed. Both are
+        invisible to every query.
         """
-        from mpvbench.store._files import MANIFEST as _M
-        from mpvbench.store._files import TABLE_DIRS, committed_files
-
         listed = committed_files(self.manifest)
         found = []
         for table in TABLE_DIRS:
@@ -206,27 +299,28 @@ class Store:
                     rel = path.relative_to(self.path).as_posix()
                     if path.is_file() and rel not in listed:
                         found.append(rel)
-        if (self.path / f"{_M}.tmp").exists():
-            found.append(f"{_M}.tmp")
+        for name in (f"{MANIFEST}.tmp", "catalog.duckdb.tmp"):
+            if (self.path / name).exists():
+                found.append(name)
+        journal = self.path / JOURNAL_DIR
+        if journal.is_dir():
+            found.extend(f"{JOURNAL_DIR}/{p.name}" for p in sorted(journal.iterdir()))
         return found
 
     def check(self) -> list[str]:
         """Consistency checks of the committed state; returns a list of problems (empty = good).
 
         Checks that the manifest can be read, every listed file exists with its table's schema,
-        readings are unique per system and time, and
-        each ingested file's accounting holds: rows read = accepted + quarantined + duplicates,
-        with those numbers matching the rows actually stored.
+        readings are unique per system and time, and each ingested file's accounting holds:
+        rows read = accepted + quarantined + duplicates + skipped, with those numbers matching
+        the rows actually stored.
         """
-        from mpvbench.store._files import committed_files
-
         problems: list[str] = []
         try:
             manifest = self.manifest
         except StoreError as exc:
             return [str(exc)]
-        listed = committed_files(manifest)
-        for rel in sorted(listed):
+        for rel in sorted(committed_files(manifest)):
             path = self.path / rel
             if not path.is_file():
                 problems.append(f"missing file {rel}")
@@ -248,7 +342,8 @@ class Store:
                  q AS (SELECT ingest_id, source_file, count(*) AS n FROM quarantine GROUP BY 1, 2),
                  d AS (SELECT ingest_id, source_file, count(*) AS n FROM duplicates GROUP BY 1, 2)
             SELECT i.path, i.ingest_id, i.rows_read, i.rows_accepted, i.rows_quarantined,
-                   i.rows_duplicate, i.rows_joined, coalesce(r.n, 0) AS stored_r, coalesce(q.n, 0) AS stored_q,
+                   i.rows_duplicate, i.rows_joined, coalesce(i.rows_skipped, 0) AS rows_skipped,
+                   coalesce(r.n, 0) AS stored_r, coalesce(q.n, 0) AS stored_q,
                    coalesce(d.n, 0) AS stored_d
             FROM ingests i
             LEFT JOIN r ON r.ingest_id = i.ingest_id AND r.source_file = i.path
@@ -258,8 +353,12 @@ class Store:
             """
         )
         for row in acc.itertuples():
-            if row.rows_read != row.rows_accepted + row.rows_quarantined + row.rows_duplicate:
-                problems.append(f"{row.path}: rows read != accepted + quarantined + duplicates")
+            if row.rows_read != (
+                row.rows_accepted + row.rows_quarantined + row.rows_duplicate + row.rows_skipped
+            ):
+                problems.append(
+                    f"{row.path}: rows read != accepted + quarantined + duplicates + skipped"
+                )
             if (row.stored_r, row.stored_q, row.stored_d) != (
                 row.rows_accepted - row.rows_joined,
                 row.rows_quarantined,
@@ -268,8 +367,7 @@ class Store:
                 problems.append(
                     f"{row.path}: stored rows ({row.stored_r}, {row.stored_q}, {row.stored_d}) "
                     f"differ from the manifest ({row.rows_accepted - row.rows_joined}, "
-                    f"{row.rows_quarantined}, "
-                    f"{row.rows_duplicate})"
+                    f"{row.rows_quarantined}, {row.rows_duplicate})"
                 )
         orphan_rows = self.sql(
             "SELECT count(*) AS n FROM readings WHERE ingest_id NOT IN (SELECT ingest_id FROM ingests)"
@@ -279,6 +377,18 @@ class Store:
         return problems
 
 
-def open_store(path: str | os.PathLike[str] | None = None) -> Store:
-    """Open the store at ``path`` (default: ``$MPVBENCH_STORE``, else ``./mpvbench-store``)."""
-    return Store(default_store_path() if path is None else path)
+def open_store(
+    path: str | os.PathLike[str] | None = None,
+    *,
+    allow_paths: Sequence[str | os.PathLike[str]] = (),
+) -> Store:
+    """Open the store at ``path`` (default: ``$MPVBENCH_STORE``, else ``./mpvbench-store``).
+
+    Parameters
+    ----------
+    path : path, optional
+        The store folder.
+    allow_paths : sequence of path, optional
+        Files or folders outside the store that queries may read (see :class:`Store`).
+    """
+    return Store(default_store_path() if path is None else path, allow_paths=allow_paths)

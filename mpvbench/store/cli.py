@@ -33,16 +33,29 @@ store_option = click.option(
     show_default=True,
     help="Rows shown by --format table (csv and json print all).",
 )
-def query_command(sql, store_path, fmt, max_rows):
-    """Run SQL over the store's DuckDB views.
+@click.option(
+    "--allow-path",
+    "allow_paths",
+    multiple=True,
+    type=click.Path(exists=True),
+    metavar="PATH",
+    help="A file or folder outside the store that the query may read (repeatable).",
+)
+def query_command(sql, store_path, fmt, max_rows, allow_paths):
+    """Run read-only SQL over the store's DuckDB views.
 
-    Views: readings, systems, quarantine, duplicates, ingests (see the README for columns).
+    Views: readings, systems, quarantine, duplicates, ingests, flags, profiles (see the README
+    for columns). Only queries run (SELECT, WITH, FROM, DESCRIBE, SUMMARIZE, EXPLAIN): COPY,
+    ATTACH, CREATE, INSERT, EXPORT, SET, INSTALL and LOAD are refused, and no file outside the
+    store can be read unless named with --allow-path.
 
     \b
     Examples:
       mpvbench query "SELECT system_id, count(*) FROM readings GROUP BY 1"
       mpvbench query "SELECT reason, count(*) FROM quarantine GROUP BY 1" --format csv
       mpvbench query "SELECT * FROM systems" --format json
+      mpvbench query "SELECT * FROM readings JOIN 'my_sites.csv' USING (system_id)" \\
+          --allow-path my_sites.csv
     """
     import pandas as pd
 
@@ -50,8 +63,9 @@ def query_command(sql, store_path, fmt, max_rows):
     from mpvbench.store import open_store
 
     path = store_path or default_store_path()
-    store = open_store(path)
-    if not (store.path / "manifest.json").exists():
+    store = open_store(path, allow_paths=allow_paths)
+    _ = store.manifest  # a damaged store is reported before anything else
+    if not store.exists:
         raise StoreError(f"{store.path}: no store here (run `mpvbench ingest RAW --store {path}`)")
     df = store.sql(sql)
     if fmt == "csv":

@@ -135,10 +135,7 @@ def test_corrupted_files_never_raise_and_bad_rows_are_quarantined(templates, tmp
     if file_report.status == "failed":
         assert file_report.message
         return
-    if file_report.status == "ignored":  # e.g. cut so short that no format is recognisable
-        assert len(data) < 200 or has_header
-        return
-    assert file_report.status == "new"
+    assert file_report.status == "ingested"
     q = store.quarantine()
     assert (q.reason.str.len() > 0).all()
     kept = data.decode("utf-8", errors="replace").split("\n")

@@ -106,7 +106,11 @@ def test_crash_on_a_filled_store_keeps_it_as_before(crash_setup, tmp_path, k):
     crashed = _ingest(raw, store, crash_at=_point(crash_setup, k))
     if crashed.returncode == -signal.SIGKILL:
         assert mpvbench.open_store(store).check() == []
-        assert_same_store(store, before)
+        generation = mpvbench.open_store(store).manifest["generation"]
+        if generation == mpvbench.open_store(before).manifest["generation"]:
+            assert_same_store(store, before)  # killed before the commit: as before
+        else:  # killed after the manifest's rename, during the clean-up: as after
+            assert_same_store(store, reference)
     assert _ingest(raw, store).returncode in (0, 1)
     assert mpvbench.open_store(store).check() == []
     assert_same_store(store, reference)

@@ -7,12 +7,12 @@ be checked by reading the fixture by eye.
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from filelock import FileLock
 
 import mpvbench
 from mpvbench.cli import cli
@@ -110,12 +110,12 @@ def test_second_run_adds_nothing(raw, tmp_path, tiny_format):
     generation = store.manifest["generation"]
     again = ingest(raw, store=store, format=tiny_format)
     assert not again.committed
-    assert {f.status for f in again.files} == {"skipped"}
+    assert {f.status for f in again.files} == {"already_ingested"}
     assert store.manifest["generation"] == generation
     (raw / "b" / "copy.csv").write_text((raw / "b" / "z.csv").read_text())
     third = ingest(raw, store=store, format=tiny_format)
     copy = next(f for f in third.files if f.path == "b/copy.csv")
-    assert copy.status == "skipped" and "b/z.csv" in copy.message
+    assert copy.status == "already_ingested" and "b/z.csv" in copy.message
     assert len(store.readings()) == 5
 
 
@@ -153,28 +153,43 @@ def test_a_failed_file_does_not_stop_the_others(raw, tmp_path, tiny_format):
     assert "failed" in ingests.index and store.check() == []
     # the failed file is tried again next time (and fails again), the others are skipped
     again = ingest(raw, store=store, format=tiny_format)
-    assert [f.status for f in again.files if f.status != "skipped"] == ["failed"]
+    assert [f.status for f in again.files if f.status != "already_ingested"] == ["failed"]
 
 
 def test_lock_held_by_another_ingest(raw, tmp_path, tiny_format):
+    from mpvbench.store._lock import StoreLock
+
     root = tmp_path / "store"
     root.mkdir()
-    (root / ".lock.pid").write_text("4242")
-    with FileLock(str(root / ".lock")):
-        with pytest.raises(StoreLockedError, match="locked by an ingest in process 4242"):
-            ingest(raw, store=root, format=tiny_format, lock_timeout=0.2)
+    waits = []
+    with StoreLock(root, purpose="ingest"):
+        with pytest.raises(StoreLockedError, match=f"locked by ingest in process {os.getpid()}"):
+            ingest(raw, store=root, format=tiny_format, lock_timeout=0.2, on_wait=waits.append)
+    assert len(waits) == 1 and "waiting up to 0.2 s" in waits[0] and "ingest in process" in waits[0]
+    ingest(raw, store=root, format=tiny_format, lock_timeout=0)  # released: goes through
 
 
-def test_orphans_of_a_crash_are_removed(raw, tmp_path, tiny_format):
+def test_orphans_of_a_crash_are_removed_and_foreign_files_kept(raw, tmp_path, tiny_format):
     store = mpvbench.open_store(tmp_path / "store")
     ingest(raw, store=store, format=tiny_format)
-    stray = tmp_path / "store" / "readings" / "system_id=a" / "year=2024" / "stray.parquet"
+    part = tmp_path / "store" / "readings" / "system_id=a" / "year=2024"
+    stray = part / "stray.parquet"  # not the store's: never deleted
     stray.write_bytes(b"PAR1")
-    assert store.leftovers() == ["readings/system_id=a/year=2024/stray.parquet"]
+    # what a killed transaction leaves: its journal, and a file under its id
+    (tmp_path / "store" / ".txn").mkdir(exist_ok=True)
+    (tmp_path / "store" / ".txn" / "20240101T000000Z-1-abcdef.json").write_text("{}")
+    orphan = part / "20240101T000000Z-1-abcdef-00001.parquet"
+    orphan.write_bytes(b"PAR1")
+    assert set(store.leftovers()) == {
+        "readings/system_id=a/year=2024/stray.parquet",
+        "readings/system_id=a/year=2024/20240101T000000Z-1-abcdef-00001.parquet",
+        ".txn/20240101T000000Z-1-abcdef.json",
+    }
     assert store.check() == []  # invisible to queries: the committed state is consistent
     (raw / "b" / "new.csv").write_text("ts,p\n2024-02-01T00:00:00Z,7\n")
     ingest(raw, store=store, format=tiny_format)
-    assert not stray.exists() and store.check() == [] and store.leftovers() == []
+    assert not orphan.exists() and stray.exists() and store.check() == []
+    assert store.leftovers() == ["readings/system_id=a/year=2024/stray.parquet"]
 
 
 def test_check_detects_a_missing_file(raw, tmp_path, tiny_format):

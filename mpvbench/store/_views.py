@@ -1,0 +1,78 @@
+"""The store's DuckDB views: defined here once, for the in-memory connection and the catalog."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from mpvbench import _schema
+from mpvbench._faults import checkpoint
+from mpvbench.store._files import table_files
+
+#: DuckDB views of a store and the Arrow schema of each.
+VIEWS: dict[str, pa.Schema] = dict(_schema.TABLES)
+
+_DUCK_TYPES = {
+    pa.string(): "VARCHAR",
+    pa.float64(): "DOUBLE",
+    pa.int64(): "BIGINT",
+    pa.bool_(): "BOOLEAN",
+    _schema.UTC_TS: "TIMESTAMPTZ",
+}
+
+
+def sql_str(text: str) -> str:
+    """A SQL string literal."""
+    return "'" + text.replace("'", "''") + "'"
+
+
+def quote_ident(name: str) -> str:
+    return '"' + name.replace('"', '""') + '"'
+
+
+def view_sql(name: str, files: Sequence[str]) -> str:
+    """``CREATE VIEW`` statement of one table over the given Parquet files (absolute paths)."""
+    schema = VIEWS[name]
+    if not files:
+        cols = ", ".join(
+            f"CAST(NULL AS {_DUCK_TYPES[f.type]}) AS {quote_ident(f.name)}" for f in schema
+        )
+        return f"CREATE OR REPLACE VIEW {name} AS SELECT {cols} WHERE false"
+    listing = ", ".join(sql_str(f) for f in files)
+    cols = ", ".join(quote_ident(f.name) for f in schema)
+    return (
+        f"CREATE OR REPLACE VIEW {name} AS SELECT {cols} FROM read_parquet([{listing}], "
+        "hive_partitioning = false, union_by_name = true)"
+    )
+
+
+def create_views(con: Any, root: Path, manifest: dict[str, Any]) -> None:
+    """Create every view of the store on a DuckDB connection."""
+    for name in VIEWS:
+        files = [str((root / rel).resolve()) for rel in table_files(manifest, name)]
+        con.execute(view_sql(name, files))
+
+
+def write_catalog(root: Path, manifest: dict[str, Any]) -> None:
+    """(Re)write ``catalog.duckdb``: persistent DuckDB views over the committed files.
+
+    The catalog is derived from the manifest and replaced atomically; the Python API does not
+    need it (it builds the same views in memory), it is there for the ``duckdb`` command line.
+    """
+    import duckdb
+
+    tmp = root / "catalog.duckdb.tmp"
+    for stale in (tmp, root / "catalog.duckdb.tmp.wal"):
+        stale.unlink(missing_ok=True)
+    con = duckdb.connect(str(tmp))
+    try:
+        create_views(con, root, manifest)
+        con.execute("CHECKPOINT")
+    finally:
+        con.close()
+    checkpoint("catalog written")
+    os.replace(tmp, root / "catalog.duckdb")
