@@ -361,7 +361,9 @@ def fill_systems(
                     "p_w": result.p_w,
                     "e_wh": result.e_wh,
                     "source": result.source,
-                    "coverage": np.clip(iv.covered_s / res_s, 0.0, 1.0),
+                    "coverage": np.where(
+                        result.source == MEASURED, 1.0, np.clip(iv.covered_s / res_s, 0.0, 1.0)
+                    ),
                     "fill_reason": reason,
                 }
             )
