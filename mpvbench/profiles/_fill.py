@@ -13,7 +13,8 @@ readings, readings too far apart, or flagged readings) is filled, in this order:
    calibration of this system against that one (per hour of the day, ratio of energies over the
    intervals both measured within ``CALIBRATION_DAYS`` of the gap, shrunk towards the all-day
    ratio); among several siblings the one that reproduced this system best over the calibration
-   window is used first (``modelled``). Whole days and weeks are filled this way.
+   window is used first (``modelled``). Whole days and weeks are filled this way. Twilight
+   intervals of such a day, where the sibling's index is unstable, take the day's mean index.
 4. **The system's own measurements around the gap**: ``potential x K(hour)``, with ``K`` the
    ratio of measured to potential energy per hour of the day over the measured intervals
    within ``SELF_WINDOW_DAYS`` of the gap, days weighted by ``exp(-distance / SELF_DECAY_DAYS)``
@@ -303,16 +304,19 @@ def fill_gaps(
                 _fill_from_siblings(
                     todo, fp, source, sib_used, p_full, pot, stable, hour, day, siblings, per_day
                 )
+                # twilight intervals of a day filled from a sibling (whose index is unstable
+                # there) take that day's mean index of the sibling fill
+                _fill_twilight(long_need & np.isnan(fp), fp, source, sib_used, pot, day)
             # 4. the system's own measurements
             todo = long_need & np.isnan(fp)
             max_self = int(MAX_SELF_FILL_S // resolution_s)
-            # a run without sibling is bounded by measured (or sibling-filled) intervals;
-            # its nights are part of it
-            unbounded = (~full) & (~excluded) & ((source == MISSING) | (pot <= 0.0))
-            unbounded &= sib_used == ""
-            for a, b in _runs(unbounded):
-                idx = np.arange(a, b)[todo[a:b]]
-                if len(idx) == 0 or b - a > max_self:
+            # a run without sibling is bounded by measured (or sibling-filled) daylight
+            # intervals; nights neither bound nor break it, but count in its length
+            lit = np.flatnonzero(pot > 0.0)
+            for ra, rb in _runs(todo[lit]):
+                idx = lit[ra:rb]
+                a, b = int(idx[0]), int(idx[-1]) + 1
+                if b - a > max_self:
                     continue
                 lo, hi = (
                     max(0, a - SELF_WINDOW_DAYS * per_day),
@@ -343,6 +347,30 @@ def fill_gaps(
     source[~full & ~filled] = MISSING
     p = e / res_h
     return FillResult(p_w=p, e_wh=e, source=source.astype(str), sibling=sib_used.astype(str))
+
+
+def _fill_twilight(
+    todo: np.ndarray,
+    fp: np.ndarray,
+    source: np.ndarray,
+    sib_used: np.ndarray,
+    pot: np.ndarray,
+    day: np.ndarray,
+) -> None:
+    """Step 3b, in place: ``potential x`` the day's mean index of its sibling-filled intervals."""
+    filled = sib_used != ""
+    if not (todo.any() and filled.any()):
+        return
+    num = pd.Series(fp[filled]).groupby(day[filled]).sum()
+    den = pd.Series(pot[filled]).groupby(day[filled]).sum()
+    who = pd.Series(sib_used[filled]).groupby(day[filled]).first()
+    k_day = (num / den.where(den > 0)).dropna()
+    idx = np.flatnonzero(todo & (pot > 0.0) & np.isin(day, k_day.index.to_numpy()))
+    if len(idx) == 0:
+        return
+    fp[idx] = k_day.reindex(day[idx]).to_numpy() * pot[idx]
+    source[idx] = MODELLED
+    sib_used[idx] = who.reindex(day[idx]).to_numpy()
 
 
 def _fill_from_siblings(
