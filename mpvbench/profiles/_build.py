@@ -7,6 +7,7 @@ import json
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -19,8 +20,7 @@ from mpvbench.profiles._fill import MEASURED, MISSING, Sibling, fill_gaps
 from mpvbench.profiles._potential import PotentialSystem, potential_ac_w
 from mpvbench.profiles._resample import (
     COUNTER_MAX_W,
-    MAX_SPAN_FACTOR,
-    MIN_MAX_SPAN_S,
+    SPACING_DAYS,
     max_span_s,
     resample_spans,
 )
@@ -59,7 +59,8 @@ CHUNK_DAYS = 31
 COUNTER_RATING_FACTOR = 1.5
 GAP = "gap"
 _NS = 1_000_000_000
-_READ_COLUMNS = ["system_id", "ts", "p_w", "e_wh", "interval_s"]
+#: no system_id: one system is read at a time, and strings cost most in the conversion
+_READ_COLUMNS = ["ts", "p_w", "e_wh", "interval_s"]
 
 FillMethod = Literal["pvlib", "none"]
 
@@ -489,8 +490,12 @@ def _files_digest(store, table: str) -> list[str]:
 
 
 def _profile_id(store, resolution_s: float, fill: str, system_ids) -> str:
+    code = hashlib.sha256()
+    for module in sorted(Path(__file__).parent.glob("_*.py")):
+        code.update(module.read_bytes())  # a change of the method is a new build
     payload = {
         "version": __version__,
+        "code": code.hexdigest(),
         "resolution_s": resolution_s,
         "fill": fill,
         "system_ids": sorted(system_ids) if system_ids is not None else None,
@@ -510,32 +515,35 @@ def _resample_from_store(
     flags: pd.DataFrame | None,
     counter_max_w: float,
     chunk_days: int,
+    extent: pd.Series,
 ) -> SystemIntervals:
-    """:func:`resample_system` reading one chunk of ``chunk_days`` at a time."""
-    ext = store.sql(
-        "SELECT min(ts) AS first, max(ts) AS last, max(interval_s) AS iv_max, "
-        "max_by(interval_s, ts) AS iv_last, count(*) AS n FROM readings WHERE system_id = ?",
-        [system_id],
-    ).iloc[0]
-    first_ns = pd.Timestamp(ext["first"]).as_unit("ns").value
-    last_ns = pd.Timestamp(ext["last"]).as_unit("ns").value
-    iv_last = float(ext["iv_last"]) if pd.notna(ext["iv_last"]) else 0.0
-    iv_max = float(ext["iv_max"]) if pd.notna(ext["iv_max"]) else 0.0
-    spacing = store.sql(
-        "SELECT median(d) AS d FROM (SELECT epoch_ns(ts) - lag(epoch_ns(ts)) OVER (ORDER BY ts) "
-        "AS d FROM readings WHERE system_id = ? AND interval_s IS NULL)",
-        [system_id],
-    )["d"].iloc[0]
-    if pd.notna(spacing):
-        span = float(min(max(MAX_SPAN_FACTOR * float(spacing) / _NS, MIN_MAX_SPAN_S), resolution_s))
-    else:
-        span = float(resolution_s)
+    """:func:`resample_system` reading one chunk of ``chunk_days`` at a time.
+
+    ``extent``: the system's first and last ``ts``, largest and last ``interval_s``.
+    """
+    first_ns = pd.Timestamp(extent["first"]).as_unit("ns").value
+    last_ns = pd.Timestamp(extent["last"]).as_unit("ns").value
+    iv_last = float(extent["iv_last"]) if pd.notna(extent["iv_last"]) else 0.0
+    iv_max = float(extent["iv_max"]) if pd.notna(extent["iv_max"]) else 0.0
+    head = store.readings(
+        system_ids=[system_id],
+        start=pd.Timestamp(first_ns, tz="UTC"),
+        end=pd.Timestamp(first_ns + SPACING_DAYS * 86400 * _NS, tz="UTC"),
+        columns=["ts", "interval_s"],
+    )
+    head = head.sort_values("ts", kind="stable")
+    span = max_span_s(
+        pd.DatetimeIndex(head["ts"]).as_unit("ns").asi8,
+        resolution_s,
+        head["interval_s"].to_numpy(dtype=float, na_value=np.nan),
+    )
+    del head
     starts = _grid(first_ns, last_ns + int(iv_last * _NS) + 1, resolution_s)
     periods = _flag_periods(flags, system_id)
     reason, excluded = _interval_reasons(starts, resolution_s, periods)
     res_ns = int(resolution_s * _NS)
     per_chunk = max(1, int(chunk_days * 86400 // resolution_s))
-    pad_ns = int((max(span, iv_max) + 1.0) * _NS)
+    pad_ns = int((max(span, iv_max) + 1.0) * _NS)  # spans reaching into the chunk
     e_parts, c_parts = [], []
     flagged = 0
     for k in range(0, len(starts), per_chunk):
@@ -545,6 +553,9 @@ def _resample_from_store(
         hi = pd.Timestamp(int(bounds[-1]) + pad_ns, tz="UTC")
         df = store.readings(system_ids=[system_id], start=lo, end=hi, columns=_READ_COLUMNS)
         ts_ns, p, e, iv = _arrays(df)
+        if len(ts_ns) > 1 and np.any(np.diff(ts_ns) < 0):
+            order = np.argsort(ts_ns, kind="stable")
+            ts_ns, p, e, iv = ts_ns[order], p[order], e[order], iv[order]
         invalid = _invalid_mask(ts_ns, periods)
         inside = (ts_ns >= bounds[0]) & (ts_ns < bounds[-1])
         flagged += int((invalid & inside).sum())
@@ -655,6 +666,10 @@ def build_profiles(
     rows = _system_rows(systems)
     from tqdm.auto import tqdm
 
+    extents = store.sql(
+        "SELECT system_id, min(ts) AS first, max(ts) AS last, max(interval_s) AS iv_max, "
+        "max_by(interval_s, ts) AS iv_last FROM readings GROUP BY system_id"
+    ).set_index("system_id")
     intervals = []
     with tqdm(total=2 * len(present), desc="profiles", unit="step", disable=not progress) as bar:
         for sid in present:
@@ -667,6 +682,7 @@ def build_profiles(
                     flags=flags,
                     counter_max_w=_counter_max_w(rows.get(sid, {})),
                     chunk_days=chunk_days,
+                    extent=extents.loc[sid],
                 )
             )
             bar.update(1)

@@ -23,12 +23,21 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["MAX_SPAN_FACTOR", "MIN_MAX_SPAN_S", "COUNTER_MAX_W", "max_span_s", "resample_spans"]
+__all__ = [
+    "MAX_SPAN_FACTOR",
+    "MIN_MAX_SPAN_S",
+    "SPACING_DAYS",
+    "COUNTER_MAX_W",
+    "max_span_s",
+    "resample_spans",
+]
 
 #: samples further apart than this multiple of the system's median spacing are a gap [-]
 MAX_SPAN_FACTOR = 3.0
 #: the gap threshold is never below this [s] (a 10-s logger may miss a few samples)
 MIN_MAX_SPAN_S = 60.0
+#: days at the start of a series whose sample spacing sets the gap threshold [days]
+SPACING_DAYS = 7
 #: default ceiling of a plausible counter increment, as mean power over the span [W]
 COUNTER_MAX_W = 5000.0
 
@@ -40,8 +49,9 @@ def max_span_s(
 ) -> float:
     """Largest distance of two instantaneous samples that still counts as covered [s].
 
-    ``MAX_SPAN_FACTOR`` times the median spacing of the instantaneous samples, at least
-    ``MIN_MAX_SPAN_S`` and at most the resolution.
+    ``MAX_SPAN_FACTOR`` times the median spacing of the instantaneous samples within the first
+    ``SPACING_DAYS`` of the series (so that reading a long series in chunks needs it only
+    once), at least ``MIN_MAX_SPAN_S`` and at most the resolution.
 
     Parameters
     ----------
@@ -56,6 +66,8 @@ def max_span_s(
     if interval_s is not None:
         inst = ~(np.isfinite(interval_s) & (np.asarray(interval_s) > 0))
         ts_ns = ts_ns[inst]
+    if len(ts_ns):
+        ts_ns = ts_ns[ts_ns < ts_ns[0] + SPACING_DAYS * 86400 * _NS]
     if len(ts_ns) < 2:
         return float(resolution_s)
     spacing = float(np.median(np.diff(ts_ns))) / _NS

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -66,9 +67,19 @@ def _ingest(raw: Path, store_path: Path):
 
 
 @pytest.fixture(scope="session")
-def sample_store(sample_raw, answer_key, tmp_path_factory):
+def _ingested(sample_raw, tmp_path_factory) -> Path:
+    """The sample ingested once; tests get copies of the folder."""
+    path = tmp_path_factory.mktemp("ingested") / "store"
+    _ingest(sample_raw, path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def sample_store(_ingested, answer_key, tmp_path_factory):
     """Sample ingested, with the answer key's outage and stuck periods in ``flags``."""
-    store = _ingest(sample_raw, tmp_path_factory.mktemp("store") / "store")
+    path = tmp_path_factory.mktemp("store") / "store"
+    shutil.copytree(_ingested, path)
+    store = mpvbench.open_store(path)
     with store.transaction() as tx:
         tx.replace("flags", answer_key_flags(answer_key))
         tx.commit()
@@ -76,9 +87,10 @@ def sample_store(sample_raw, answer_key, tmp_path_factory):
 
 
 @pytest.fixture
-def fresh_store(sample_raw, tmp_path):
+def fresh_store(_ingested, tmp_path):
     """Sample ingested, no flags (a function-scoped store the test may write to)."""
-    return _ingest(sample_raw, tmp_path / "store")
+    shutil.copytree(_ingested, tmp_path / "store")
+    return mpvbench.open_store(tmp_path / "store")
 
 
 def true_daily_energy_wh(system_id: str, *, seed: int = SEED) -> pd.Series:

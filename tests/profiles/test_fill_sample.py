@@ -118,7 +118,7 @@ def _readings_digest(store) -> str:
 
 def test_building_is_idempotent_and_leaves_readings_alone(fresh_store):
     before = _readings_digest(fresh_store)
-    rows_before = fresh_store.sql("SELECT count(*) AS n, sum(p_w) AS s FROM readings").iloc[0]
+    n_before = int(fresh_store.sql("SELECT count(*) AS n FROM readings")["n"].iloc[0])
     first = build_profiles(fresh_store)
     assert first.written
     assert any("flags table is empty" in n for n in first.notes)
@@ -127,8 +127,7 @@ def test_building_is_idempotent_and_leaves_readings_alone(fresh_store):
     assert not second.written and second.profile_id == first.profile_id
     assert fresh_store.manifest["generation"] == generation
     assert _readings_digest(fresh_store) == before
-    rows_after = fresh_store.sql("SELECT count(*) AS n, sum(p_w) AS s FROM readings").iloc[0]
-    assert rows_after.equals(rows_before)
+    assert int(fresh_store.sql("SELECT count(*) AS n FROM readings")["n"].iloc[0]) == n_before
     # another resolution is another build; it replaces the table
     hourly = build_profiles(fresh_store, resolution="1h")
     assert hourly.written and hourly.profile_id != first.profile_id
