@@ -62,9 +62,7 @@ def _local_days(starts_ns: np.ndarray) -> np.ndarray:
 
 
 def _fully_measured_days(iv, systems: pd.DataFrame) -> list[str]:
-    row = systems.set_index("system_id").loc[iv.system_id].to_dict() | {
-        "system_id": iv.system_id
-    }
+    row = systems.set_index("system_id").loc[iv.system_id].to_dict() | {"system_id": iv.system_id}
     ps = PotentialSystem.from_row(row)
     pot = potential_ac_w(ps, pd.DatetimeIndex(iv.starts_ns, tz="UTC"), RES_S)
     full = iv.covered_s >= RES_S - 1e-6
@@ -82,11 +80,7 @@ def _fully_measured_days(iv, systems: pd.DataFrame) -> list[str]:
 def _choose_blocks(days: list[str], n_blocks: int, rng: np.random.Generator) -> list[str]:
     dates = pd.to_datetime(days)
     have = set(dates)
-    starts = [
-        d
-        for d in dates
-        if all(d + pd.Timedelta(days=j) in have for j in range(BLOCK_DAYS))
-    ]
+    starts = [d for d in dates if all(d + pd.Timedelta(days=j) in have for j in range(BLOCK_DAYS))]
     chosen: list[pd.Timestamp] = []
     for i in rng.permutation(len(starts)):
         block = [starts[i] + pd.Timedelta(days=j) for j in range(BLOCK_DAYS)]
@@ -163,9 +157,7 @@ def main() -> None:
         intervals = _intervals(store, flags if len(flags) else None)
     target = intervals[args.system]
     site = systems.set_index("system_id").loc[args.system, "site"]
-    siblings = [
-        s for s in systems.loc[systems["site"] == site, "system_id"] if s != args.system
-    ]
+    siblings = [s for s in systems.loc[systems["site"] == site, "system_id"] if s != args.system]
     good = _fully_measured_days(target, systems)
     hidden_days = _choose_blocks(good, args.blocks, np.random.default_rng(args.seed))
     print(
@@ -177,9 +169,7 @@ def main() -> None:
     truth = _daily(target.e_wh, target.starts_ns, mask)
     rows = []
     for name, others in (("mpvbench, same-site", siblings), ("mpvbench, no same-site", [])):
-        prof = fill_systems(
-            [hidden, *(intervals[s] for s in others)], systems, resolution_s=RES_S
-        )
+        prof = fill_systems([hidden, *(intervals[s] for s in others)], systems, resolution_s=RES_S)
         prof = prof[prof["system_id"] == args.system]
         rows.append(_score(name, _daily(prof["e_wh"].to_numpy(), target.starts_ns, mask), truth))
     p = pd.Series(

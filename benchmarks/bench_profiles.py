@@ -16,6 +16,8 @@ own child process so that peak memory (ru_maxrss) is its own:
 Prints seconds, rows/s, the ratio and peak memory. Usage::
 
     python benchmarks/bench_profiles.py [--days 365] [--systems 5] [--keep DIR]
+
+With ``--keep DIR`` the data stays there, and a second run reuses its store.
 """
 
 from __future__ import annotations
@@ -88,7 +90,8 @@ def _run(code: str, *args: str) -> dict:
     out = subprocess.run(
         [sys.executable, "-c", code, *args], check=True, capture_output=True, text=True
     )
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    # the last JSON object on stdout (DuckDB may draw a progress bar there on long queries)
+    return json.loads(out.stdout[out.stdout.rindex('{"seconds"') :].strip())
 
 
 def main() -> None:
@@ -99,24 +102,29 @@ def main() -> None:
     args = parser.parse_args()
     work = Path(args.keep or tempfile.mkdtemp(prefix="mpvbench-bench-profiles-"))
     raw, store = work / "raw", work / "store"
-    for folder in (raw, store):
-        if folder.exists():
-            shutil.rmtree(folder)
+    reuse = args.keep is not None and (store / "manifest.json").is_file()
     try:
-        t0 = time.perf_counter()
-        rows = generate(raw, days=args.days, systems=args.systems)
-        toml = SYSTEMS_TOML + "".join(
-            SYSTEM_TOML.format(sid=f"sys{k + 1}", azimuth=150.0 + 15.0 * k)
-            for k in range(args.systems)
-        )
-        (raw / "systems.toml").write_text(toml)
-        t1 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", _INGEST, str(raw), str(store)], check=True)
-        t2 = time.perf_counter()
-        print(
-            f"generated {rows:,} rows in {t1 - t0:.1f} s, ingested in {t2 - t1:.1f} s "
-            f"(not part of the figures below)"
-        )
+        if reuse:
+            rows = args.systems * args.days * 86400 // 10
+            print(f"reusing the store in {store}")
+        else:
+            for folder in (raw, store):
+                if folder.exists():
+                    shutil.rmtree(folder)
+            t0 = time.perf_counter()
+            rows = generate(raw, days=args.days, systems=args.systems)
+            toml = SYSTEMS_TOML + "".join(
+                SYSTEM_TOML.format(sid=f"sys{k + 1}", azimuth=150.0 + 15.0 * k)
+                for k in range(args.systems)
+            )
+            (raw / "systems.toml").write_text(toml)
+            t1 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", _INGEST, str(raw), str(store)], check=True)
+            t2 = time.perf_counter()
+            print(
+                f"generated {rows:,} rows in {t1 - t0:.1f} s, ingested in {t2 - t1:.1f} s "
+                f"(not part of the figures below)"
+            )
         base = _run(_BASELINE, str(store))
         mine = _run(_MPVBENCH, str(store))
     finally:

@@ -56,6 +56,27 @@ def summary_table(result) -> str:
         return table[cols].to_string(index=False, float_format=lambda x: f"{x:.4g}")
 
 
+def mpv_sources_lines(result) -> list[str]:
+    """Where the study's MPV values came from (store profile sources, SimBench), as text."""
+    sc = result.scenarios
+    cols = [c for c in sc.columns if c.startswith("mpv_values_")]
+    lines = []
+    if cols:
+        total = sc[cols].fillna(0).sum()
+        n = float(total.sum())
+        if n > 0:
+            parts = [
+                f"{int(total[c]):,} {c.removeprefix('mpv_values_')} ({100 * total[c] / n:.1f} %)"
+                for c in cols
+                if total[c] > 0
+            ]
+            lines.append("MPV values: " + ", ".join(parts))
+    if "profile_note" in sc.columns:
+        for note in sorted({str(x) for x in sc["profile_note"].dropna() if str(x)}):
+            lines.append(f"Warning: {note}")
+    return lines
+
+
 @click.command("simulate", context_settings={"help_option_names": ["-h", "--help"]})
 @click.argument("study", required=False, type=click.Path(dir_okay=False))
 @click.option(
@@ -115,4 +136,6 @@ def simulate_command(study, case, steps, store_path, out, workers, outputs, over
         config, store=store, out=out_path, workers=workers, outputs=outputs, overwrite=overwrite
     )
     click.echo(summary_table(result))
+    for line in mpv_sources_lines(result):
+        click.echo(line, err=True)
     click.echo(f"{len(result.metrics)} scenarios written to {result.path}", err=True)

@@ -9,12 +9,12 @@ standby draw of a microinverter at night) are clipped to 0 because an MPV is mod
 generator of active power only.
 
 From a store (:func:`store_per_wp_profiles`)
-    ``store.profiles()`` (the 15-minute profiles, rows with ``source == "missing"`` or a null ``p_w``
-    are unusable) when the store has that method, else ``store.readings()`` resampled here to
-    15-minute means of ``p_w`` per system (interval start). A resampled interval is usable when its
-    readings cover at least :data:`MIN_COVERAGE` of it; each reading covers its ``interval_s`` or,
-    for instantaneous samples, the median spacing of that system's samples (at most 15 min; 15 min
-    for a system with a single sample).
+    ``store.profiles()``: the 15-minute profiles that ``mpvbench profiles`` builds
+    (:mod:`mpvbench.profiles`: energy-conserving resampling, flagged readings as gaps, pvlib gap
+    filling); rows with ``source == "missing"`` or a null ``p_w`` are unusable. The simulation
+    never resamples readings itself: a store with readings but no profiles has no usable MPV
+    data (run ``mpvbench profiles``). Each value keeps its ``source`` (measured, interpolated,
+    modelled), so that a study can say how many of its MPV values were measured.
     Each system's power is divided by its ``dc_power_w`` (``store.systems()``); systems without a
     positive ``dc_power_w`` are skipped.
 
@@ -41,7 +41,6 @@ from mpvbench.errors import ConfigError
 
 __all__ = [
     "W_PER_MW",
-    "MIN_COVERAGE",
     "w_to_mw",
     "mpv_power_w",
     "simbench_per_wp_profiles",
@@ -51,9 +50,6 @@ __all__ = [
 
 #: The one W -> MW conversion factor of the simulation package.
 W_PER_MW = 1e6
-#: Share of a 15-minute interval that readings must cover for its mean to be used [-].
-MIN_COVERAGE = 0.5
-_INTERVAL_S = 900.0
 
 
 def w_to_mw(p_w: Any) -> Any:
@@ -117,68 +113,21 @@ def _as_utc(ts: pd.Series) -> pd.Series:
 
 
 def _profiles_from_store(store) -> pd.DataFrame:
-    """Long frame system_id, ts (UTC, 15-min start), p_w of the store's usable 15-min values."""
-    if hasattr(store, "profiles"):
-        try:
-            long = store.profiles()
-        except NotImplementedError:
-            long = None
-        if long is not None:
-            long = long.copy()
-            ok = long["p_w"].notna()
-            if "source" in long:
-                ok &= long["source"].astype(str) != "missing"
-            long = long.loc[ok, ["system_id", "ts", "p_w"]]
-            long["ts"] = _as_utc(long["ts"]).dt.floor("15min")
-            return long.groupby(["system_id", "ts"], as_index=False)["p_w"].mean()
-    try:  # only the columns the resampling needs (a year of 10-s readings is large)
-        readings = store.readings(columns=["system_id", "ts", "p_w", "interval_s"])
-    except TypeError:  # a store-like object without column selection
-        readings = store.readings()
-    return resample_readings(readings)
-
-
-def resample_readings(readings: pd.DataFrame) -> pd.DataFrame:
-    """15-minute means of raw readings per system, keeping intervals covered enough.
-
-    Parameters
-    ----------
-    readings : DataFrame
-        ``system_id``, ``ts`` (UTC), ``p_w`` [W], optional ``interval_s`` [s].
-
-    Returns
-    -------
-    DataFrame
-        ``system_id``, ``ts`` (interval start), ``p_w`` (mean [W]) and ``coverage`` [-] of the
-        intervals with ``coverage >= MIN_COVERAGE`` (see the module docstring).
-    """
-    cols = ["system_id", "ts", "p_w", "coverage"]
-    if readings is None or len(readings) == 0:
+    """Long frame system_id, ts (UTC, 15-min start), p_w, source of the usable store profiles."""
+    cols = ["system_id", "ts", "p_w", "source"]
+    long = store.profiles() if hasattr(store, "profiles") else None
+    if long is None or len(long) == 0:
         return pd.DataFrame(columns=cols)
-    df = readings[readings["p_w"].notna()].copy()
-    df["ts"] = _as_utc(df["ts"])
-    df = df.sort_values(["system_id", "ts"], kind="stable")
-    spacing = df.groupby("system_id")["ts"].transform(_median_spacing_s)
-    spacing = spacing.fillna(_INTERVAL_S).clip(upper=_INTERVAL_S)
-    if "interval_s" in df:
-        duration = df["interval_s"].astype(float).where(df["interval_s"].notna(), spacing)
-    else:
-        duration = spacing
-    df["duration_s"] = duration.clip(upper=_INTERVAL_S)
-    df["bucket"] = df["ts"].dt.floor("15min")
-    agg = df.groupby(["system_id", "bucket"], as_index=False).agg(
-        p_w=("p_w", "mean"), covered_s=("duration_s", "sum")
+    long = long.copy()
+    if "source" not in long:
+        long["source"] = "measured"
+    ok = long["p_w"].notna() & (long["source"].astype(str) != "missing")
+    long = long.loc[ok, cols]
+    long["ts"] = _as_utc(long["ts"]).dt.floor("15min")
+    long["source"] = long["source"].astype(str)
+    return long.groupby(["system_id", "ts"], as_index=False).agg(
+        p_w=("p_w", "mean"), source=("source", "first")
     )
-    agg["coverage"] = (agg["covered_s"] / _INTERVAL_S).clip(upper=1.0)
-    agg = agg[agg["coverage"] >= MIN_COVERAGE].rename(columns={"bucket": "ts"})
-    return agg[cols].reset_index(drop=True)
-
-
-def _median_spacing_s(ts: pd.Series) -> float:
-    """Median spacing of a system's samples [s]; NaN with fewer than two."""
-    if len(ts) < 2:
-        return float("nan")
-    return float(ts.diff().dt.total_seconds().median())
 
 
 def store_per_wp_profiles(store, timestamps: pd.DatetimeIndex) -> pd.DataFrame:
@@ -187,7 +136,7 @@ def store_per_wp_profiles(store, timestamps: pd.DatetimeIndex) -> pd.DataFrame:
     Parameters
     ----------
     store
-        An object with ``systems()`` and ``profiles()`` or ``readings()`` (``mpvbench.open_store``).
+        An object with ``systems()`` and ``profiles()`` (``mpvbench.open_store``).
     timestamps : DatetimeIndex
         UTC interval-start stamps of the simulated steps.
 
@@ -196,7 +145,8 @@ def store_per_wp_profiles(store, timestamps: pd.DatetimeIndex) -> pd.DataFrame:
     DataFrame
         One column per system (sorted by ``system_id``) with at least one usable value on the
         steps, one row per step (RangeIndex); NaN where the store has no usable value. Empty (no
-        columns) when the store has no usable data.
+        columns) when the store has no usable data. ``attrs["sources"]`` is a frame of the same
+        shape with each value's profile ``source`` ("" where NaN).
     """
     systems = store.systems()
     wp = pd.to_numeric(systems.set_index("system_id")["dc_power_w"], errors="coerce")
@@ -204,16 +154,20 @@ def store_per_wp_profiles(store, timestamps: pd.DatetimeIndex) -> pd.DataFrame:
     long = _profiles_from_store(store)
     long = long[long["system_id"].isin(wp.index)]
     keys = _step_keys(pd.DatetimeIndex(timestamps))
-    out = {}
+    out, sources = {}, {}
     for system_id, grp in long.groupby("system_id", sort=True):
         grp = grp.sort_values("ts", kind="stable")
         k = _step_keys(pd.DatetimeIndex(grp["ts"]))
-        series = pd.Series(grp["p_w"].to_numpy(dtype=float), index=k)
-        series = series[~series.index.duplicated(keep="first")]  # earliest year wins
-        values = series.reindex(keys).to_numpy() / float(wp[system_id])
+        first = ~pd.Index(k).duplicated(keep="first")  # earliest year wins
+        values = pd.Series(grp["p_w"].to_numpy(dtype=float)[first], index=k[first])
+        values = values.reindex(keys).to_numpy() / float(wp[system_id])
         if np.isfinite(values).any():
             out[str(system_id)] = values
-    return pd.DataFrame(out, index=pd.RangeIndex(len(keys)))
+            src = pd.Series(grp["source"].to_numpy(dtype=object)[first], index=k[first])
+            sources[str(system_id)] = src.reindex(keys).fillna("").to_numpy(dtype=object)
+    pool = pd.DataFrame(out, index=pd.RangeIndex(len(keys)))
+    pool.attrs["sources"] = pd.DataFrame(sources, index=pool.index)
+    return pool
 
 
 def fill_missing(per_wp: np.ndarray, fallback: np.ndarray) -> tuple[np.ndarray, int]:

@@ -11,6 +11,7 @@ others alone.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -43,6 +44,8 @@ from mpvbench.simulate.zones import feeder_zones
 
 if TYPE_CHECKING:  # pragma: no cover
     from pandapower.auxiliary import pandapowerNet
+
+log = logging.getLogger(__name__)
 
 __all__ = ["STREAMS", "Scenario", "build_scenario", "scenario_rngs", "controlled_inverters"]
 
@@ -135,11 +138,15 @@ def _mpv_per_wp(
     if source in ("store", "auto") and store is not None:
         store_pool = store_per_wp_profiles(store, timestamps)
         if store_pool.shape[1] == 0:
+            why = (
+                "the store has no usable MPV data for the simulated steps (systems need a "
+                "dc_power_w and profiles from `mpvbench profiles` at the same UTC month, day "
+                "and time)"
+            )
             if source == "store":
-                raise ConfigError(
-                    "the store has no usable MPV data for the simulated steps (systems need a "
-                    "dc_power_w and 15-minute values at the same UTC month, day and time)"
-                )
+                raise ConfigError(why)
+            log.warning("%s: MPVs use SimBench PV profiles", why)
+            info["profile_note"] = f"{why}: MPVs use SimBench PV profiles"
             store_pool = None
     per_zone: dict[int, np.ndarray] = {}
     if store_pool is not None:
@@ -156,12 +163,32 @@ def _mpv_per_wp(
         for z in zone_ids:
             per_zone[z] = sim_pool[fallback[z]].to_numpy(dtype=float)
         info["profile_source"] = "simbench"
+    info["mpv_values"] = _count_sources(mpv, store_pool, assignment, n_t)
     info["zone_profiles"] = dict(assignment)
     mpv["profile_id"] = [assignment[int(z)] for z in mpv["zone"]]
     per_wp = np.zeros((n_t, len(mpv)))
     for k, z in enumerate(mpv["zone"]):
         per_wp[:, k] = per_zone[int(z)]
     return per_wp, info
+
+
+def _count_sources(mpv: pd.DataFrame, store_pool, assignment, n_t: int) -> dict[str, int]:
+    """MPV values (MPVs x steps) by the source of their profile value.
+
+    ``measured``, ``interpolated`` and ``modelled`` are the store profile's sources
+    (:mod:`mpvbench.profiles`); ``simbench`` counts values from SimBench PV profiles.
+    """
+    counts = dict.fromkeys(("measured", "interpolated", "modelled", "simbench"), 0)
+    sources = None if store_pool is None else store_pool.attrs.get("sources")
+    for z, n_mpv in mpv["zone"].value_counts().items():
+        col = assignment[int(z)]
+        if sources is None or col not in sources:
+            counts["simbench"] += n_mpv * n_t
+            continue
+        values = pd.Series(sources[col]).replace("", "simbench").value_counts()
+        for name, n in values.items():
+            counts[str(name)] = counts.get(str(name), 0) + int(n) * n_mpv
+    return counts
 
 
 def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:

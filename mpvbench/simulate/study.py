@@ -362,6 +362,8 @@ def run_scenario(
             "n_mpv": int(len(scenario.mpv)),
             "profile_source_used": str(info.get("profile_source", "")),
             "gamma2_wp_used": float(info.get("gamma2_wp", config.gamma2_wp)),
+            "profile_note": str(info.get("profile_note", "")),
+            **{f"mpv_values_{name}": int(n) for name, n in (info.get("mpv_values") or {}).items()},
         },
         metrics=scenario_metrics(scenario, result),
         tables=tables,

@@ -1,4 +1,4 @@
-"""MPV per-Wp profiles from a store (profiles or resampled readings) and the mapping onto steps."""
+"""MPV per-Wp profiles from a store's profiles and the mapping onto steps."""
 
 from __future__ import annotations
 
@@ -7,9 +7,7 @@ import pandas as pd
 import pytest
 
 from mpvbench.simulate.mpv_profiles import (
-    MIN_COVERAGE,
     fill_missing,
-    resample_readings,
     simbench_per_wp_profiles,
     store_per_wp_profiles,
     w_to_mw,
@@ -18,26 +16,28 @@ from mpvbench.simulate.mpv_profiles import (
 STEPS = pd.date_range("2016-06-01 10:00", periods=4, freq="15min", tz="UTC")
 
 
-class ReadingsStore:
-    """A store with systems() and readings() only."""
+class ProfilesStore:
+    """A store with systems() and profiles() only."""
 
-    def __init__(self, systems, readings):
-        self._systems, self._readings = systems, readings
+    def __init__(self, systems, profiles):
+        self._systems, self._profiles = systems, profiles
 
     def systems(self):
         return self._systems
 
-    def readings(self, system_ids=None, start=None, end=None):
-        return self._readings
-
-
-class ProfilesStore(ReadingsStore):
-    def __init__(self, systems, profiles):
-        super().__init__(systems, None)
-        self._profiles = profiles
-
     def profiles(self, system_ids=None, start=None, end=None, wide=False):
         return self._profiles
+
+
+class ReadingsStore(ProfilesStore):
+    """Readings but no profiles built: the simulation does not resample readings itself."""
+
+    def __init__(self, systems, readings):
+        super().__init__(systems, pd.DataFrame(columns=["system_id", "ts", "p_w", "source"]))
+        self._readings = readings
+
+    def readings(self, system_ids=None, start=None, end=None, columns=None):
+        return self._readings
 
 
 def test_w_to_mw():
@@ -45,22 +45,7 @@ def test_w_to_mw():
     np.testing.assert_allclose(w_to_mw(np.array([1e6, 5e5])), [1.0, 0.5])
 
 
-def test_resample_coverage_rule():
-    # 5-minute samples: 10:00-10:15 has all 3, 10:15-10:30 one of 3 (coverage 1/3 < 0.5)
-    ts = pd.to_datetime(
-        ["2023-06-01 10:00", "2023-06-01 10:05", "2023-06-01 10:10", "2023-06-01 10:20"], utc=True
-    )
-    r = pd.DataFrame({"system_id": "a", "ts": ts, "p_w": [300.0, 330.0, 360.0, 500.0]})
-    out = resample_readings(r)
-    assert MIN_COVERAGE == 0.5
-    assert out.ts.tolist() == [pd.Timestamp("2023-06-01 10:00", tz="UTC")]
-    assert out.p_w.iloc[0] == pytest.approx(330.0) and out.coverage.iloc[0] == pytest.approx(1.0)
-    # an aggregated source: one 15-minute mean covers its interval alone
-    agg = pd.DataFrame({"system_id": "b", "ts": ts[:1], "p_w": [100.0], "interval_s": [900.0]})
-    assert resample_readings(agg).coverage.tolist() == [1.0]
-
-
-def test_store_readings_mapped_by_month_day_time_and_normalised_by_wp():
+def test_store_profiles_mapped_by_month_day_time_and_normalised_by_wp():
     systems = pd.DataFrame({"system_id": ["a", "b", "c"], "dc_power_w": [800.0, 1000.0, np.nan]})
     rows = []
     for sid in ("a", "b", "c"):
@@ -74,8 +59,9 @@ def test_store_readings_mapped_by_month_day_time_and_normalised_by_wp():
                         900.0,
                     )
                 )
-    readings = pd.DataFrame(rows, columns=["system_id", "ts", "p_w", "interval_s"])
-    pool = store_per_wp_profiles(ReadingsStore(systems, readings), STEPS)
+    prof = pd.DataFrame(rows, columns=["system_id", "ts", "p_w", "interval_s"])
+    prof["source"] = "measured"
+    pool = store_per_wp_profiles(ProfilesStore(systems, prof), STEPS)
     assert pool.columns.tolist() == ["a", "b"]  # c has no dc_power_w
     # earliest year wins: 2023 values 400, 401, 402 W; 10:45 missing -> NaN
     np.testing.assert_allclose(pool["a"].to_numpy()[:3], np.array([400.0, 401.0, 402.0]) / 800.0)
@@ -98,12 +84,24 @@ def test_store_profiles_skip_missing_rows():
     pool = store_per_wp_profiles(ProfilesStore(systems, prof), STEPS)
     np.testing.assert_allclose(pool["a"].to_numpy()[:3], [0.2, 0.4, 0.6])
     assert np.isnan(pool["a"].iloc[3])
+    sources = pool.attrs["sources"]["a"].tolist()
+    assert sources == ["measured", "interpolated", "modelled", ""]
 
 
 def test_store_without_usable_data_gives_an_empty_pool():
     systems = pd.DataFrame({"system_id": ["a"], "dc_power_w": [500.0]})
+    prof = pd.DataFrame(
+        {
+            "system_id": ["a"],
+            "ts": pd.to_datetime(["2023-01-05 10:00"], utc=True),
+            "p_w": [50.0],
+            "source": "measured",
+        }
+    )
+    assert store_per_wp_profiles(ProfilesStore(systems, prof), STEPS).shape[1] == 0
+    # readings without built profiles: nothing usable (no resampling inside the simulation)
     readings = pd.DataFrame(
-        {"system_id": ["a"], "ts": pd.to_datetime(["2023-01-05 10:00"], utc=True), "p_w": [50.0]}
+        {"system_id": "a", "ts": STEPS.map(lambda t: t.replace(year=2023)), "p_w": 50.0}
     )
     assert store_per_wp_profiles(ReadingsStore(systems, readings), STEPS).shape[1] == 0
 
@@ -119,12 +117,15 @@ def test_simbench_fallback_profiles():
     )
 
 
-def test_real_release_readings(mpvbench_release):
-    """System 1a of the MPVBench release (2 x 410 Wp, its metadata) through the readings path.
+def test_real_release_profiles(mpvbench_release):
+    """System 1a of the MPVBench release (2 x 410 Wp, its metadata) through its profiles.
 
     The release's wide CSV is read in place; its stamps are taken as UTC here only to exercise the
-    mapping (the ingest decides their time zone).
+    mapping (the ingest decides their time zone). Its profiles come from
+    :func:`mpvbench.profiles.profiles_from_frames` (no flags, no fill).
     """
+    from mpvbench.profiles import profiles_from_frames
+
     wide = pd.read_csv(mpvbench_release / "p_watt.csv", usecols=["time", "1a"])
     readings = pd.DataFrame(
         {
@@ -135,8 +136,9 @@ def test_real_release_readings(mpvbench_release):
         }
     )
     systems = pd.DataFrame({"system_id": ["1a"], "dc_power_w": [820.0]})
+    prof = profiles_from_frames(readings, systems, fill="none")
     steps = pd.date_range("2016-06-01", periods=30 * 96, freq="15min", tz="UTC")
-    pool = store_per_wp_profiles(ReadingsStore(systems, readings), steps)
+    pool = store_per_wp_profiles(ProfilesStore(systems, prof), steps)
     per_wp = pool["1a"].to_numpy()
     covered = np.isfinite(per_wp)
     assert covered.mean() > 0.9  # June 2024 is in the release
@@ -144,3 +146,4 @@ def test_real_release_readings(mpvbench_release):
     assert np.nanmax(per_wp) <= 600.0 / 820.0 * 1.05
     # daytime production: the June mean per Wp is a few percent of peak at least
     assert np.nanmean(per_wp) > 0.02
+    assert set(pool.attrs["sources"]["1a"]) <= {"measured", ""}

@@ -149,8 +149,8 @@ class _Store:
     def systems(self):
         return pd.DataFrame({"system_id": ["s1", "s2"], "dc_power_w": [820.0, 800.0]})
 
-    def readings(self, system_ids=None, start=None, end=None):
-        return self._readings
+    def profiles(self, system_ids=None, start=None, end=None, wide=False):
+        return self._readings.assign(source="measured")
 
 
 def test_store_profiles_with_simbench_fallback_counted():
@@ -161,12 +161,20 @@ def test_store_profiles_with_simbench_fallback_counted():
     assert s.info["profile_source"] == "store"
     assert set(s.mpv.profile_id) <= {"s1", "s2"}
     assert s.info["mpv_fallback_steps"] == 0
+    assert s.info["mpv_values"] == {
+        "measured": 96 * len(s.mpv),
+        "interpolated": 0,
+        "modelled": 0,
+        "simbench": 0,
+    }
     late = build_scenario(
         dataclasses.replace(cfg, start="2016-06-02 12:00"), store=_Store("2023-06-01")
     )
     # 48 steps (12:00-23:45 on 2 June) from the store, the 48 of 3 June from SimBench, per zone
     n_zones = late.mpv.zone.nunique()
     assert late.info["mpv_fallback_steps"] == 48 * n_zones
+    assert late.info["mpv_values"]["simbench"] == 48 * len(late.mpv)
+    assert late.info["mpv_values"]["measured"] == 48 * len(late.mpv)
 
 
 def test_profile_source_errors():
@@ -178,6 +186,8 @@ def test_profile_source_errors():
         )
     auto = build_scenario(BASE, store=_Store("2023-01-01"))  # auto falls back to SimBench
     assert auto.info["profile_source"] == "simbench"
+    assert "no usable MPV data" in auto.info["profile_note"]  # recorded, and logged
+    assert auto.info["mpv_values"]["simbench"] == BASE.n_steps * len(auto.mpv)
     with pytest.raises(ConfigError, match="step_minutes"):
         build_scenario(dataclasses.replace(BASE, step_minutes=5))
 
