@@ -182,6 +182,11 @@ class Transaction:
             self._write_journal()
             fsync_path(root / JOURNAL_DIR)
             checkpoint("journal written")
+        except OSError as exc:
+            self._lock.release()
+            raise StoreError(
+                f"{root}: cannot write to the store ({exc.strerror or exc}); nothing was changed"
+            ) from exc
         except BaseException:
             self._lock.release()
             raise
@@ -327,17 +332,38 @@ class Transaction:
             checkpoint("journal updated")
         manifest.update(self._meta)
         manifest["generation"] = int(self.manifest["generation"]) + 1
-        write_manifest(root, manifest)
+        try:
+            write_manifest(root, manifest)
+        except OSError:
+            try:  # the rename may have happened before a later step (a folder flush) failed
+                renamed = read_manifest(root)["generation"] == manifest["generation"]
+            except StoreError:
+                renamed = False
+            if not renamed:
+                raise
         self.committed = True
         self.manifest = manifest
-        write_catalog(root, manifest)
+        try:
+            write_catalog(root, manifest)
+        except Exception as exc:  # noqa: BLE001 - derived data: rebuilt by the next write
+            (root / "catalog.duckdb").unlink(missing_ok=True)
+            log.warning(
+                "%s: catalog.duckdb not written (%s); the next write rebuilds it", root, exc
+            )
+        try:
+            self._finish(drop)
+        except OSError as exc:  # committed; the next transaction finishes the clean-up
+            log.warning("%s: clean-up after the commit interrupted (%s)", root, exc)
+        return True
+
+    def _finish(self, drop: list[str]) -> None:
+        root = self.root
         for rel in drop:
             (root / rel).unlink(missing_ok=True)
             checkpoint("dropped file removed")
         _remove_empty_dirs(root)
         (root / JOURNAL_DIR / f"{self.id}.json").unlink(missing_ok=True)
         checkpoint("journal removed")
-        return True
 
     def abort(self) -> None:
         """Forget every change and remove the files this transaction wrote."""
