@@ -34,6 +34,20 @@ def quote_ident(name: str) -> str:
     return '"' + name.replace('"', '""') + '"'
 
 
+def _columns_present(files: Sequence[str]) -> set[str] | None:
+    """Columns found in any of the files (a column added in a later version of the store is
+    null in files written before it); None when a file's schema cannot be read."""
+    import pyarrow.parquet as pq
+
+    present: set[str] = set()
+    try:
+        for path in files:
+            present.update(pq.read_schema(path).names)
+    except (OSError, pa.ArrowException):
+        return None
+    return present
+
+
 def view_sql(name: str, files: Sequence[str]) -> str:
     """``CREATE VIEW`` statement of one table over the given Parquet files (absolute paths)."""
     schema = VIEWS[name]
@@ -43,7 +57,13 @@ def view_sql(name: str, files: Sequence[str]) -> str:
         )
         return f"CREATE OR REPLACE VIEW {name} AS SELECT {cols} WHERE false"
     listing = ", ".join(sql_str(f) for f in files)
-    cols = ", ".join(quote_ident(f.name) for f in schema)
+    present = _columns_present(files)
+    cols = ", ".join(
+        quote_ident(f.name)
+        if present is None or f.name in present
+        else f"CAST(NULL AS {_DUCK_TYPES[f.type]}) AS {quote_ident(f.name)}"
+        for f in schema
+    )
     return (
         f"CREATE OR REPLACE VIEW {name} AS SELECT {cols} FROM read_parquet([{listing}], "
         "hive_partitioning = false, union_by_name = true)"

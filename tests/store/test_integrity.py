@@ -515,3 +515,16 @@ def test_open_store_takes_only_its_own_keywords(tmp_path):
 
 def test_snapshot_helper_sees_every_table(filled):
     assert set(snapshot(filled)) >= {"readings", "systems", "ingests"}
+
+
+def test_a_store_written_before_a_column_was_added_still_reads(store):
+    """Files of an earlier version lack later columns (``ingests.rows_skipped``): null there."""
+    import pyarrow.parquet as pq
+
+    s = mpvbench.open_store(store)
+    for path in s.files("ingests"):
+        table = pq.read_table(path)
+        pq.write_table(table.drop_columns(["rows_skipped"]), path)
+    fresh = mpvbench.open_store(store)
+    assert fresh.ingests().rows_skipped.isna().all()
+    assert fresh.check() == []
