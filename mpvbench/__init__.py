@@ -11,6 +11,7 @@ __version__ = "0.1.0"
 
 from mpvbench.errors import (  # noqa: E402
     ConfigError,
+    DownloadError,
     IngestError,
     MpvbenchError,
     PowerFlowNotConverged,
@@ -29,7 +30,7 @@ def open_store(path=None, **kwargs):
 
 def __getattr__(name: str):
     # ``mpvbench.simulate`` pulls in pandapower; import it only on first use.
-    if name in {"simulate", "ingest", "store", "sample"}:
+    if name in {"simulate", "ingest", "store", "sample", "releases"}:
         import importlib
 
         return importlib.import_module(f"mpvbench.{name}")
@@ -43,6 +44,7 @@ __all__ = [
     "IngestError",
     "SchemaError",
     "ConfigError",
+    "DownloadError",
     "StoreError",
     "StoreLockedError",
     "PowerFlowNotConverged",

@@ -14,6 +14,7 @@ __all__ = [
     "ConfigError",
     "StoreError",
     "StoreLockedError",
+    "DownloadError",
     "PowerFlowNotConverged",
 ]
 
@@ -40,6 +41,22 @@ class StoreError(MpvbenchError):
 
 class StoreLockedError(StoreError):
     """Another process holds the store's write lock."""
+
+
+class DownloadError(MpvbenchError):
+    """A release file could not be fetched, or its content does not match the manifest.
+
+    Parameters
+    ----------
+    message : str
+        Names every file that failed and why.
+    report : mpvbench.releases.DownloadReport, optional
+        What happened to each file of the release.
+    """
+
+    def __init__(self, message: str, *, report=None):
+        super().__init__(message)
+        self.report = report
 
 
 class PowerFlowNotConverged(MpvbenchError):

@@ -1,0 +1,241 @@
+"""Which release a set of raw files came from, by sha256: provenance for the store.
+
+The ingest hashes every file it reads; :func:`identify_release` maps those checksums to the
+manifests, so that the store can record the release id next to each file in ``ingests`` and keep
+one row per release in the ``releases`` table (:data:`RELEASES`).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import PurePosixPath
+
+import pyarrow as pa
+
+from mpvbench.releases._manifest import Release, load_releases
+
+__all__ = [
+    "FileMatch",
+    "ReleaseMatch",
+    "identify_release",
+    "match_release",
+    "match_files",
+    "releases_table",
+    "RELEASES",
+]
+
+UTC_TS = pa.timestamp("us", tz="UTC")
+
+#: Proposed ``releases`` table: one row per release (and ingest) whose files the store holds.
+#: Per-file provenance goes into ``ingests`` as a new nullable ``release_id`` column (the id of
+#: the release a file's sha256 belongs to, null for files of no known release).
+RELEASES = pa.schema(
+    [
+        pa.field("release_id", pa.string(), nullable=False),  # manifest id, mpvbench-2024-08-01
+        pa.field("dataset", pa.string(), nullable=False),  # MPVBench
+        pa.field("release_date", pa.date32()),  # date of the release (null if unknown)
+        pa.field("commit", pa.string(), nullable=False),  # upstream git commit
+        pa.field("licence", pa.string(), nullable=False),  # SPDX id, NOASSERTION if not recorded
+        pa.field("citation", pa.string()),
+        pa.field("files_in_release", pa.int64(), nullable=False),  # files the manifest lists
+        pa.field("files_matched", pa.int64(), nullable=False),  # ingested files matching by sha256
+        pa.field("files_unverified", pa.int64(), nullable=False),  # same name, no recorded sha256
+        pa.field("files_modified", pa.int64(), nullable=False),  # same name, other sha256
+        pa.field("complete", pa.bool_(), nullable=False),  # every file of the release matched
+        pa.field("manifest_sha256", pa.string(), nullable=False),  # hash of the manifest's content
+        pa.field("ingest_id", pa.string(), nullable=False),  # the ingest that recorded it
+        pa.field("recorded_at", UTC_TS, nullable=False),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class FileMatch:
+    """How one raw file relates to the known releases.
+
+    Attributes
+    ----------
+    path : str
+        The file as given (relative to the ingest's RAW_PATH).
+    sha256 : str
+    status : str
+        ``matched`` (its sha256 is a file of the chosen release), ``unverified`` (same name as a
+        file the chosen release lists without a checksum), ``modified`` (same name as a file of
+        the chosen release, other sha256), or ``unknown`` (no release file).
+    release_id : str or None
+        The chosen release for ``matched``, ``unverified`` and ``modified``, else None.
+    release_path : str or None
+        The file's path in that release (``data/p_watt.csv``).
+    candidates : tuple of str
+        Every release holding a file with this sha256 (metadata files are shared by many).
+    """
+
+    path: str
+    sha256: str
+    status: str
+    release_id: str | None = None
+    release_path: str | None = None
+    candidates: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class ReleaseMatch:
+    """Result of :func:`identify_release`.
+
+    ``release_id`` is None when the files match no release, match several equally (only
+    metadata files that every release shares), mix files of different releases, or include a
+    modified copy of one of the release's files (``modified``).
+    """
+
+    release_id: str | None
+    release: Release | None
+    files: dict[str, FileMatch] = field(default_factory=dict)
+    reason: str = ""
+
+    @property
+    def complete(self) -> bool:
+        """Every file of the release was among the given files, with its checksum."""
+        if self.release is None:
+            return False
+        held = {f.release_path for f in self.files.values() if f.status == "matched"}
+        return all(f.path in held for f in self.release.files)
+
+
+def _basename(path: str) -> str:
+    return PurePosixPath(str(path).replace("\\", "/")).name
+
+
+def _as_pairs(files: Mapping[str, str] | Iterable[tuple[str, str]]) -> list[tuple[str, str]]:
+    items = files.items() if isinstance(files, Mapping) else files
+    return [(str(p), str(s).lower()) for p, s in items]
+
+
+def identify_release(
+    files: Mapping[str, str] | Iterable[tuple[str, str]],
+    releases: Sequence[Release] | None = None,
+) -> ReleaseMatch:
+    """Match raw files to a known release by their sha256.
+
+    Parameters
+    ----------
+    files : mapping or iterable of (path, sha256)
+        The ingested files (path as the ingest records it, sha256 hex of the content).
+    releases : sequence of Release, optional
+        Default: :func:`load_releases`.
+
+    Returns
+    -------
+    ReleaseMatch
+        The release whose files explain every matching checksum, unambiguously, with a
+        :class:`FileMatch` per file. Files of no release (a ``systems.toml``, other vendors' logs)
+        do not prevent a match; a file that has the name of one of the release's files but other
+        content does (``modified``: the readings no longer are that release's).
+    """
+    rels = list(load_releases() if releases is None else releases)
+    by_sha: dict[str, list[tuple[str, str]]] = {}
+    for rel in rels:
+        for f in rel.files:
+            if f.sha256:
+                by_sha.setdefault(f.sha256, []).append((rel.id, f.path))
+    pairs = _as_pairs(files)
+    cands = {p: tuple(dict.fromkeys(rid for rid, _ in by_sha.get(s, ()))) for p, s in pairs}
+
+    chosen: Release | None = None
+    reason = ""
+    matched_sets = [set(c) for c in cands.values() if c]
+    if not matched_sets:
+        reason = "no file matches a known release"
+    else:
+        common = set.intersection(*matched_sets)
+        if not common:
+            reason = "the files come from different releases"
+        elif len(common) > 1:
+            reason = "the files match several releases: " + ", ".join(sorted(common))
+        else:
+            chosen = next(r for r in rels if r.id in common)
+
+    out: dict[str, FileMatch] = {}
+    for path, sha in pairs:
+        c = cands[path]
+        if chosen is not None:
+            rpaths = [rp for rid, rp in by_sha.get(sha, ()) if rid == chosen.id]
+            if rpaths:
+                # identical files (02a and 02b copy 01b's metadata): prefer the one of the same name
+                same = [rp for rp in rpaths if _basename(rp) == _basename(path)]
+                rpath = (same or rpaths)[0]
+                out[path] = FileMatch(path, sha, "matched", chosen.id, rpath, c)
+                continue
+            same_name = [f for f in chosen.files if _basename(f.path) == _basename(path)]
+            if same_name:
+                status = "unverified" if same_name[0].sha256 is None else "modified"
+                out[path] = FileMatch(path, sha, status, chosen.id, same_name[0].path, c)
+                continue
+        out[path] = FileMatch(path, sha, "unknown", None, None, c)
+    modified = [m.path for m in out.values() if m.status == "modified"]
+    if chosen is not None and modified:
+        reason = f"{chosen.id}: modified copies of its files: {', '.join(modified)}"
+        return ReleaseMatch(None, chosen, out, reason)
+    return ReleaseMatch(chosen.id if chosen else None, chosen, out, reason)
+
+
+def match_release(
+    files: Mapping[str, str] | Iterable[tuple[str, str]],
+    releases: Sequence[Release] | None = None,
+) -> str | None:
+    """The id of the release the files come from, or None; see :func:`identify_release`."""
+    return identify_release(files, releases).release_id
+
+
+def match_files(
+    files: Mapping[str, str] | Iterable[tuple[str, str]],
+    releases: Sequence[Release] | None = None,
+) -> dict[str, str | None]:
+    """Per file: the id of the release it belongs to (None for files of no known release)."""
+    m = identify_release(files, releases)
+    return {
+        p: fm.release_id if m.release_id and fm.status in ("matched", "unverified") else None
+        for p, fm in m.files.items()
+    }
+
+
+def _manifest_sha256(release: Release) -> str:
+    import hashlib
+    import json
+
+    doc = release.to_dict()
+    return hashlib.sha256(
+        json.dumps(doc, sort_keys=True, default=str, ensure_ascii=False).encode()
+    ).hexdigest()
+
+
+def releases_table(
+    match: ReleaseMatch, *, ingest_id: str, recorded_at: dt.datetime | None = None
+) -> pa.Table:
+    """Rows of the ``releases`` table (schema :data:`RELEASES`) for one ingest's files.
+
+    One row when the files belong to a release (``match.release_id`` set), none otherwise.
+    """
+    if match.release_id is None or match.release is None:
+        return RELEASES.empty_table()
+    rel = match.release
+    statuses = [f.status for f in match.files.values() if f.release_id == rel.id]
+    when = recorded_at or dt.datetime.now(dt.timezone.utc)
+    row = {
+        "release_id": rel.id,
+        "dataset": rel.dataset,
+        "release_date": rel.date,
+        "commit": rel.commit,
+        "licence": rel.licence,
+        "citation": rel.citation,
+        "files_in_release": len(rel.files),
+        "files_matched": statuses.count("matched"),
+        "files_unverified": statuses.count("unverified"),
+        "files_modified": statuses.count("modified"),
+        "complete": match.complete,
+        "manifest_sha256": _manifest_sha256(rel),
+        "ingest_id": ingest_id,
+        "recorded_at": when,
+    }
+    return pa.Table.from_pylist([row], schema=RELEASES)
