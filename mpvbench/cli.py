@@ -22,6 +22,7 @@ _COMMANDS = {
     "query": "mpvbench.store.cli:query_command",
     "simulate": "mpvbench.simulate.cli:simulate_command",
     "download": "mpvbench.releases.cli:download_command",
+    "diff": "mpvbench.releases.cli:diff_command",
 }
 
 

@@ -93,3 +93,36 @@ def download_command(out_dir, ref, base_url, allow_unverified, retries, list_onl
     )
     if report.manifest_written:
         click.echo(f"checksums written to {report.manifest_written}")
+
+
+@click.command("diff")
+@click.argument("store_a", type=click.Path(file_okay=False))
+@click.argument("store_b", type=click.Path(file_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print the differences as one JSON object.")
+@click.option(
+    "--tolerance",
+    type=click.FloatRange(min=0),
+    default=1e-9,
+    show_default=True,
+    help="Values closer than this are equal [W, Wh, degC].",
+)
+def diff_command(store_a, store_b, as_json, tolerance):
+    """Show what changed from STORE_A to STORE_B: systems, months, values, shifted rows.
+
+    Per system and month (UTC): months added or removed, rows added or removed, values of
+    p_w, e_wh and temp_c revised, and rows shifted in time. Both stores are only read.
+
+    \b
+    Examples:
+      mpvbench ingest release-2024-09-02/data --store store-0902/
+      mpvbench ingest release-2024-09-24/data --store store-0924/
+      mpvbench diff store-0902/ store-0924/
+      mpvbench diff store-0902/ store-0924/ --json
+    """
+    from mpvbench.releases import diff_stores
+
+    result = diff_stores(store_a, store_b, tolerance=tolerance)
+    if as_json:
+        click.echo(json.dumps(result.to_dict(), default=str))
+    else:
+        click.echo(result.summary())
