@@ -23,6 +23,7 @@ _COMMANDS = {
     "simulate": "mpvbench.simulate.cli:simulate_command",
     "download": "mpvbench.releases.cli:download_command",
     "diff": "mpvbench.releases.cli:diff_command",
+    "export": "mpvbench.releases.cli:export_command",
 }
 
 

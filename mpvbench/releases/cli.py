@@ -7,6 +7,8 @@ import logging
 
 import click
 
+from mpvbench.store.cli import store_option
+
 
 class _EchoHandler(logging.Handler):
     """Library warnings (retries, re-downloads) as plain lines on stderr."""
@@ -126,3 +128,34 @@ def diff_command(store_a, store_b, as_json, tolerance):
         click.echo(json.dumps(result.to_dict(), default=str))
     else:
         click.echo(result.summary())
+
+
+@click.command("export")
+@click.option(
+    "--datapackage",
+    "out_dir",
+    required=True,
+    type=click.Path(file_okay=False),
+    help="Folder for the Frictionless data package (datapackage.json, CSV and Parquet).",
+)
+@store_option
+@click.option("--no-parquet", is_flag=True, help="Write CSV only.")
+def export_command(out_dir, store_path, no_parquet):
+    """Export the store's profiles and systems as a Frictionless data package.
+
+    Writes profiles.csv and systems.csv (and Parquet copies) with a datapackage.json that
+    describes every field with its type and unit, so other tools can read them. Without
+    profiles in the store (run `mpvbench profiles` first), the readings are exported instead,
+    and the package says so.
+
+    \b
+    Examples:
+      mpvbench export --datapackage mpvbench-package/ --store store/
+      frictionless validate mpvbench-package/datapackage.json
+    """
+    from mpvbench.releases import export_datapackage
+    from mpvbench.store import default_store_path
+
+    _show_warnings("mpvbench.releases")
+    path = export_datapackage(store_path or default_store_path(), out_dir, parquet=not no_parquet)
+    click.echo(f"wrote {path}")
