@@ -1,6 +1,6 @@
 """MPVBench dataset releases: manifests, download, provenance, diff between stores, export.
 
->>> from mpvbench.releases import download, load_releases
+>>> from mpvbench.releases import download, load_releases, match_release
 >>> [r.id for r in load_releases()][:2]
 ['mpvbench-2024-08-01', 'mpvbench-2024-09-02']
 >>> report = download("mpvbench-data", release="2024-08-01")       # doctest: +SKIP
@@ -31,6 +31,7 @@ from mpvbench.releases._match import (
     identify_release,
     match_files,
     match_release,
+    provenance,
     releases_table,
 )
 
@@ -55,6 +56,7 @@ __all__ = [
     "match_release",
     "match_files",
     "releases_table",
+    "provenance",
     "download",
     "diff_stores",
     "export_datapackage",

@@ -23,6 +23,7 @@ __all__ = [
     "match_release",
     "match_files",
     "releases_table",
+    "provenance",
     "RELEASES",
 ]
 
@@ -193,11 +194,7 @@ def match_files(
     releases: Sequence[Release] | None = None,
 ) -> dict[str, str | None]:
     """Per file: the id of the release it belongs to (None for files of no known release)."""
-    m = identify_release(files, releases)
-    return {
-        p: fm.release_id if m.release_id and fm.status in ("matched", "unverified") else None
-        for p, fm in m.files.items()
-    }
+    return provenance(files, ingest_id="", releases=releases)[0]
 
 
 def _manifest_sha256(release: Release) -> str:
@@ -239,3 +236,37 @@ def releases_table(
         "recorded_at": when,
     }
     return pa.Table.from_pylist([row], schema=RELEASES)
+
+
+def provenance(
+    files: Mapping[str, str] | Iterable[tuple[str, str]],
+    *,
+    ingest_id: str,
+    recorded_at: dt.datetime | None = None,
+    releases: Sequence[Release] | None = None,
+) -> tuple[dict[str, str | None], pa.Table]:
+    """Provenance of one ingest's files, in the two forms the store keeps.
+
+    Parameters
+    ----------
+    files : mapping or iterable of (path, sha256)
+        The files the ingest read (as in its ``ingests`` rows).
+    ingest_id : str
+    recorded_at : datetime, optional
+        Default: now (UTC).
+
+    Returns
+    -------
+    release_ids : dict
+        path -> release id, for the ``release_id`` column of ``ingests`` (None for files of no
+        known release, and for every file when the set is ambiguous or holds a modified copy).
+    table : pyarrow.Table
+        Rows for the ``releases`` table (schema :data:`RELEASES`): one when the files are a
+        release's, else none.
+    """
+    m = identify_release(files, releases)
+    ids = {
+        p: fm.release_id if m.release_id and fm.status in ("matched", "unverified") else None
+        for p, fm in m.files.items()
+    }
+    return ids, releases_table(m, ingest_id=ingest_id, recorded_at=recorded_at)

@@ -195,3 +195,26 @@ def test_releases_table_row():
 def test_custom_release_list():
     rel = Release(id="r", commit="abcdef0", files=(ReleaseFile("a.csv", 1, "a" * 64),))
     assert match_release({"x/a.csv": "a" * 64}, [rel]) == "r"
+
+
+@pytest.mark.shared
+def test_provenance_of_the_ingested_release(mpvbench_release, tmp_path):
+    """The ingests table's sha256 of the 2024-08 release identify it: what the pipeline records."""
+    import datetime as dt
+
+    import mpvbench
+    from mpvbench.ingest import ingest
+    from mpvbench.releases import provenance
+
+    ingest(mpvbench_release, store=tmp_path / "store", progress=False)
+    rows = mpvbench.open_store(tmp_path / "store").sql(
+        "SELECT path, sha256 FROM ingests WHERE status = 'ok'"
+    )
+    assert len(rows) == 9
+    when = dt.datetime(2026, 1, 1, tzinfo=dt.timezone.utc)
+    ids, table = provenance(zip(rows.path, rows.sha256), ingest_id="i1", recorded_at=when)
+    assert set(ids.values()) == {"mpvbench-2024-08-01"}
+    (row,) = table.to_pylist()
+    assert row["complete"] and row["files_matched"] == 9 and row["recorded_at"] == when
+    rel = get_release("mpvbench-2024-08-01")
+    assert sorted(rows.sha256) == sorted(f.sha256 for f in rel.files)
