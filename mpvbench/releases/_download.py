@@ -179,7 +179,11 @@ def _fetch_once(url: str, part: Path, expected_size: int | None, timeout_s: floa
         raise
     with resp:
         status = resp.status
-        if offset and status != 206:
+        if offset and status == 206:
+            content_range = resp.headers.get("Content-Range", "")
+            if not content_range.startswith(f"bytes {offset}-"):
+                raise _Transient(f"server answered Range {offset}- with {content_range!r}")
+        elif offset:
             logger.info("%s: server ignored the Range request; reading from the start", url)
             offset = 0
         if bar is not None and offset == 0 and part.exists():

@@ -200,3 +200,11 @@ def test_cli_download_and_errors(mirror, tmp_path):
     assert "Traceback" not in bad.output + unknown.output
     helped = runner.invoke(cli, ["download", "-h"])
     assert helped.exit_code == 0 and "mpvbench download mpvbench-data" in helped.output
+
+
+def test_progress_bar_goes_to_stderr(mirror, tmp_path, capsys):
+    report = download(tmp_path / "out", release="2024-08-01", url=mirror.release_url, progress=True)
+    assert report.ok
+    err = capsys.readouterr().err
+    # tqdm counts the 5 438 704 bytes of the nine files
+    assert "mpvbench-2024-08-01" in err and "5.44M/5.44M" in err
