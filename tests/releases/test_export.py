@@ -107,13 +107,15 @@ def test_export_of_the_release_carries_its_licence_and_citation(mpvbench_release
 
 
 def test_export_with_profiles(week_store, tmp_path):
-    """With a profiles table, the profiles are exported (needs the store's write API)."""
-    if not hasattr(week_store, "transaction"):
-        pytest.skip("this store has no write API (Store.transaction) to add profiles with")
+    """With a profiles table, the profiles are exported (written here through the store's API)."""
+    import shutil
+
     import pyarrow as pa
 
     from mpvbench import _schema
 
+    shutil.copytree(week_store.path, tmp_path / "store")  # the module's store stays as it is
+    week_store = mpvbench.open_store(tmp_path / "store")
     readings = week_store.sql("SELECT system_id, ts, p_w FROM readings ORDER BY 1, 2")
     table = pa.Table.from_pandas(
         readings.assign(
@@ -132,7 +134,14 @@ def test_export_with_profiles(week_store, tmp_path):
     target = export_datapackage(week_store, tmp_path / "pkg")
     pkg = json.loads(target.read_text())
     assert pkg["mpvbench"]["data"] == "profiles" and "has no profiles" not in pkg["description"]
-    assert _validate(target)["valid"]
+    names = [r["name"] for r in pkg["resources"]]
+    assert names == ["profiles", "systems", "profiles-parquet", "systems-parquet"]
+    fields = {f["name"]: f for f in pkg["resources"][0]["schema"]["fields"]}
+    assert fields["e_wh"]["unit"] == "Wh" and fields["coverage"]["unit"] == "1"
+    report = _validate(target)
+    assert report["valid"], json.dumps(report)[:2000]
+    rows = {t["name"]: t["stats"]["rows"] for t in report["tasks"]}
+    assert rows["profiles"] == rows["profiles-parquet"] == len(readings)
 
 
 def test_cli_export(week_store, tmp_path):
