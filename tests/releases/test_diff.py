@@ -160,3 +160,11 @@ def test_shifted_rows_are_reported_as_a_shift(tmp_path):
 def test_diff_names_a_missing_store(tmp_path):
     with pytest.raises(StoreError, match="no store here"):
         diff_stores(tmp_path / "none", tmp_path / "none")
+
+
+def test_diff_cli_error_is_one_line(tmp_path):
+    res = CliRunner().invoke(cli, ["diff", str(tmp_path / "a"), str(tmp_path / "b")])
+    assert res.exit_code == 1
+    assert res.stderr == f"Error: {tmp_path / 'a'}: no store here\n"
+    helped = CliRunner().invoke(cli, ["diff", "-h"])
+    assert helped.exit_code == 0 and "mpvbench diff store-0902/ store-0924/" in helped.output

@@ -153,3 +153,9 @@ def test_cli_export(week_store, tmp_path):
     assert "no profiles in the store" in res.stderr
     with pytest.raises(StoreError, match="no store here"):
         export_datapackage(tmp_path / "none", tmp_path / "x")
+    bad = CliRunner().invoke(
+        cli, ["export", "--datapackage", str(tmp_path / "x"), "--store", str(tmp_path / "none")]
+    )
+    assert bad.exit_code == 1 and bad.stderr == f"Error: {tmp_path / 'none'}: no store here\n"
+    helped = CliRunner().invoke(cli, ["export", "-h"])
+    assert helped.exit_code == 0 and "mpvbench export --datapackage" in helped.output
