@@ -124,6 +124,9 @@ def file_url(base: str, release: Release, path: str) -> str:
     ``base`` may hold the placeholders ``{commit}``, ``{id}`` and ``{path}``; without any, the file
     is looked up at ``BASE/<commit>/<path>`` (the layout of raw.githubusercontent.com).
     """
+    scheme = urllib.parse.urlsplit(base).scheme
+    if scheme not in ("http", "https", "file"):
+        raise ConfigError(f"--url {base!r}: needs an http://, https:// or file:// address")
     quoted = urllib.parse.quote(path)
     if any(p in base for p in ("{commit}", "{path}", "{id}")):
         try:
@@ -252,6 +255,9 @@ def _download_file(
                 retries,
             )
             sleep(wait)
+        except OSError as exc:  # not a network error (those are caught above): the local disk
+            result.message = f"cannot write {part}: {exc.strerror or exc}"
+            return result
     sha, size = sha256_file(part)
     result.size_bytes, result.sha256 = size, sha
     if rf.size_bytes is not None and size != rf.size_bytes:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import socket
 
 import pytest
 from click.testing import CliRunner
@@ -208,3 +209,30 @@ def test_progress_bar_goes_to_stderr(mirror, tmp_path, capsys):
     err = capsys.readouterr().err
     # tqdm counts the 5 438 704 bytes of the nine files
     assert "mpvbench-2024-08-01" in err and "5.44M/5.44M" in err
+
+
+def test_bad_url_and_unreachable_server_are_one_line_errors(tmp_path):
+    with pytest.raises(ConfigError, match="needs an http://, https:// or file:// address"):
+        download(tmp_path / "out", release="2024-08-01", url="mirror/{path}", progress=False)
+    # a port nobody listens on: bound by the OS, then closed; every file fails after its retries
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    waits: list[float] = []
+    with pytest.raises(DownloadError, match=r"9 problem\(s\): gave up after 2 attempts"):
+        download(
+            tmp_path / "out",
+            release="2024-08-01",
+            url=f"http://127.0.0.1:{port}/{{path}}",
+            retries=2,
+            progress=False,
+            sleep=waits.append,
+        )
+    assert waits == [1.0] * 9
+
+
+def test_file_url_mirror(tmp_path, mpvbench_release):
+    """A mirror on disk (file://) works too: the shared copy itself, read in place."""
+    base = mpvbench_release.parent.as_uri() + "/{path}"
+    report = download(tmp_path / "out", release="2024-08-01", url=base, progress=False)
+    assert report.ok and report.count("downloaded") == 9
