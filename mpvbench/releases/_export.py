@@ -71,6 +71,9 @@ _TYPES = {
 
 _READINGS_COLUMNS = ["system_id", "ts", "p_w", "e_wh", "temp_c", "interval_s"]
 
+#: The resources an export can write (their files are replaced by the next export).
+_RESOURCES = ("profiles", "readings", "systems")
+
 
 def _table_schema(schema: pa.Schema, primary_key: list[str]) -> dict[str, Any]:
     fields = []
@@ -159,7 +162,8 @@ def export_datapackage(
     store : Store or path
         The store to read (only read).
     out_dir : path
-        Target folder (created; existing ``datapackage.json`` and resource files are replaced).
+        Target folder (created). The files of an earlier export there (``datapackage.json``,
+        ``profiles``, ``readings`` and ``systems`` as CSV and Parquet) are replaced.
     parquet : bool
         Also write each resource as Parquet (listed in ``datapackage.json`` as resources
         ``<name>-parquet`` with the same Table Schema).
@@ -183,6 +187,11 @@ def export_datapackage(
     if out.exists() and not out.is_dir():
         raise StoreError(f"{out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
+    for stale in (
+        "datapackage.json",
+        *(f"{n}.{x}" for n in _RESOURCES for x in ("csv", "parquet")),
+    ):
+        (out / stale).unlink(missing_ok=True)  # an earlier export's files, maybe of other tables
 
     n_profiles = 0
     if _has_table(store, "profiles"):

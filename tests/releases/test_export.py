@@ -128,10 +128,12 @@ def test_export_with_profiles(week_store, tmp_path):
         schema=_schema.PROFILES,
         preserve_index=False,
     )
+    export_datapackage(week_store, tmp_path / "pkg")  # before the profiles: readings
     with week_store.transaction() as tx:
         tx.replace("profiles", table)
         tx.commit()
     target = export_datapackage(week_store, tmp_path / "pkg")
+    assert not (tmp_path / "pkg" / "readings.csv").exists()  # the earlier export's files went
     pkg = json.loads(target.read_text())
     assert pkg["mpvbench"]["data"] == "profiles" and "has no profiles" not in pkg["description"]
     names = [r["name"] for r in pkg["resources"]]
