@@ -74,6 +74,7 @@ INGESTS = pa.schema(
         pa.field("status", pa.string(), nullable=False),  # ok | failed | skipped (with message)
         pa.field("message", pa.string()),
         pa.field("started_at", UTC_TS, nullable=False),
+        pa.field("release_id", pa.string()),  # the MPVBench release the file belongs to, if any
     ]
 )
 
@@ -130,6 +131,26 @@ PROFILES = pa.schema(
     ]
 )
 
+#: The MPVBench releases a store's raw files came from (one row per ingest and release).
+RELEASES = pa.schema(
+    [
+        pa.field("release_id", pa.string(), nullable=False),  # manifest id, mpvbench-2024-08-01
+        pa.field("dataset", pa.string(), nullable=False),  # MPVBench
+        pa.field("release_date", pa.date32()),  # date of the release (null if unknown)
+        pa.field("commit", pa.string(), nullable=False),  # upstream git commit
+        pa.field("licence", pa.string(), nullable=False),  # SPDX id, NOASSERTION if not recorded
+        pa.field("citation", pa.string()),
+        pa.field("files_in_release", pa.int64(), nullable=False),  # files the manifest lists
+        pa.field("files_matched", pa.int64(), nullable=False),  # ingested files matching by sha256
+        pa.field("files_unverified", pa.int64(), nullable=False),  # same name, no recorded sha256
+        pa.field("files_modified", pa.int64(), nullable=False),  # same name, other sha256
+        pa.field("complete", pa.bool_(), nullable=False),  # every file of the release matched
+        pa.field("manifest_sha256", pa.string(), nullable=False),  # hash of the manifest's content
+        pa.field("ingest_id", pa.string(), nullable=False),  # the ingest that recorded it
+        pa.field("recorded_at", UTC_TS, nullable=False),
+    ]
+)
+
 #: Every table of the store, by name (the store's views carry these names and columns).
 TABLES: dict[str, pa.Schema] = {
     "readings": READINGS,
@@ -139,4 +160,5 @@ TABLES: dict[str, pa.Schema] = {
     "ingests": INGESTS,
     "flags": FLAGS,
     "profiles": PROFILES,
+    "releases": RELEASES,
 }

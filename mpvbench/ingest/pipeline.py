@@ -1334,9 +1334,19 @@ class _Ingest:
     def commit(self) -> bool:
         """Stage the ingests table and commit the transaction; False when nothing changed."""
         if self.ingest_rows:
+            from mpvbench.releases import provenance
+
+            ok = [(r["path"], r["sha256"]) for r in self.ingest_rows if r["status"] == "ok"]
+            release_ids, releases = provenance(
+                ok, ingest_id=self.ingest_id, recorded_at=self.started_at
+            )
+            for r in self.ingest_rows:
+                r["release_id"] = release_ids.get(r["path"])
             frame = pd.DataFrame(self.ingest_rows)
             table = pa.Table.from_pandas(frame, schema=_schema.INGESTS, preserve_index=False)
             self.tx.append("ingests", table)
+            if releases.num_rows:
+                self.tx.append("releases", releases)
         if not self.tx.has_changes:
             self.tx.abort()
             return False

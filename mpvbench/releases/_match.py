@@ -14,6 +14,7 @@ from pathlib import PurePosixPath
 
 import pyarrow as pa
 
+from mpvbench._schema import RELEASES
 from mpvbench.releases._manifest import Release, load_releases
 
 __all__ = [
@@ -27,29 +28,9 @@ __all__ = [
     "RELEASES",
 ]
 
-UTC_TS = pa.timestamp("us", tz="UTC")
-
-#: Proposed ``releases`` table: one row per release (and ingest) whose files the store holds.
-#: Per-file provenance goes into ``ingests`` as a new nullable ``release_id`` column (the id of
-#: the release a file's sha256 belongs to, null for files of no known release).
-RELEASES = pa.schema(
-    [
-        pa.field("release_id", pa.string(), nullable=False),  # manifest id, mpvbench-2024-08-01
-        pa.field("dataset", pa.string(), nullable=False),  # MPVBench
-        pa.field("release_date", pa.date32()),  # date of the release (null if unknown)
-        pa.field("commit", pa.string(), nullable=False),  # upstream git commit
-        pa.field("licence", pa.string(), nullable=False),  # SPDX id, NOASSERTION if not recorded
-        pa.field("citation", pa.string()),
-        pa.field("files_in_release", pa.int64(), nullable=False),  # files the manifest lists
-        pa.field("files_matched", pa.int64(), nullable=False),  # ingested files matching by sha256
-        pa.field("files_unverified", pa.int64(), nullable=False),  # same name, no recorded sha256
-        pa.field("files_modified", pa.int64(), nullable=False),  # same name, other sha256
-        pa.field("complete", pa.bool_(), nullable=False),  # every file of the release matched
-        pa.field("manifest_sha256", pa.string(), nullable=False),  # hash of the manifest's content
-        pa.field("ingest_id", pa.string(), nullable=False),  # the ingest that recorded it
-        pa.field("recorded_at", UTC_TS, nullable=False),
-    ]
-)
+# The ``releases`` table (mpvbench._schema.RELEASES): one row per release and ingest whose files
+# the store holds; per-file provenance is the ``release_id`` column of ``ingests`` (the id of the
+# release a file's sha256 belongs to, null for files of no known release).
 
 
 @dataclass(frozen=True)

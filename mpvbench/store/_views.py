@@ -21,6 +21,7 @@ _DUCK_TYPES = {
     pa.float64(): "DOUBLE",
     pa.int64(): "BIGINT",
     pa.bool_(): "BOOLEAN",
+    pa.date32(): "DATE",
     _schema.UTC_TS: "TIMESTAMPTZ",
 }
 

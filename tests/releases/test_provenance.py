@@ -10,18 +10,12 @@ from __future__ import annotations
 import pytest
 
 import mpvbench
-from mpvbench import _schema
 from mpvbench.ingest import ingest
 from mpvbench.releases import RELEASES, get_release
 
 pytestmark = pytest.mark.shared
 
 
-@pytest.mark.xfail(
-    "releases" not in _schema.TABLES,
-    reason="the ingest does not record releases yet (mpvbench.releases.provenance)",
-    strict=True,
-)
 def test_ingest_records_release_id_and_checksums(mpvbench_release, tmp_path):
     ingest(mpvbench_release, store=tmp_path / "store", progress=False)
     store = mpvbench.open_store(tmp_path / "store")
