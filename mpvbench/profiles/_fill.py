@@ -66,7 +66,7 @@ DAY_RATIO_FACTOR = 3.0
 #: calibration days with less output than this share of their reference are left out [-]
 MIN_DAY_RATIO = 0.05
 #: e-folding distance of the weight of a day in a fill from own measurements [days]
-SELF_DECAY_DAYS = 1.5
+SELF_DECAY_DAYS = 0.7
 #: clear-sky indices are limited to this (cloud enhancement) [-]
 K_MAX = 1.6
 #: share of an interval that its own readings must cover to complete it from its own mean [-]
