@@ -13,6 +13,8 @@ so that flagged readings are gaps. Then, for one system (``--system``, default `
    - by mpvbench **without** them (potential x the system's own index around the gap),
    - by **linear interpolation** of the power across the hidden time (pandas ``interpolate``),
    - by **zero filling**;
+   - and, for context, by **persistence**: the same time of day on the nearest visible days
+     before and after (a stronger naive baseline than the two the issue names);
 3. one contiguous block of ``--week-days`` fully measured days (whole weeks) is hidden and
    filled with the same-site systems (without them such a gap stays ``missing``);
 
@@ -112,15 +114,31 @@ def _hide(iv, hidden_days: list[str]):
 
 
 def _score(name: str, est: pd.Series, truth: pd.Series) -> dict:
-    err = est.reindex(truth.index) - truth
+    """Scores over the days the method filled (a day left missing is counted apart)."""
+    est = est.reindex(truth.index)
+    ok = est.notna()
+    err = est[ok] - truth[ok]
+    nan = float("nan")
     return {
         "method": name,
         "days": int(truth.size),
-        "mape_percent": float((err.abs() / truth).mean() * 100.0),
-        "bias_percent": float((est.reindex(truth.index).sum() / truth.sum() - 1.0) * 100.0),
-        "wape_percent": float(err.abs().sum() / truth.sum() * 100.0),
-        "unfilled_days": int(est.reindex(truth.index).isna().sum()),
+        "mape_percent": float((err.abs() / truth[ok]).mean() * 100.0) if ok.any() else nan,
+        "bias_percent": float((est[ok].sum() / truth[ok].sum() - 1.0) * 100.0) if ok.any() else nan,
+        "wape_percent": float(err.abs().sum() / truth[ok].sum() * 100.0) if ok.any() else nan,
+        "unfilled_days": int((~ok).sum()),
     }
+
+
+def _nearest_days(e_wh: np.ndarray, mask: np.ndarray, per_day: int) -> np.ndarray:
+    """Persistence baseline: each hidden interval takes the mean of the same time on the
+    nearest visible day before and after (up to a week away)."""
+    visible = pd.Series(np.where(mask, np.nan, e_wh))
+    before = after = pd.Series(np.nan, index=visible.index)
+    for k in range(1, 8):
+        before = before.fillna(visible.shift(k * per_day))
+        after = after.fillna(visible.shift(-k * per_day))
+    guess = pd.concat([before, after], axis=1).mean(axis=1).to_numpy()
+    return np.where(mask, guess, e_wh)
 
 
 def _daily(e_wh: np.ndarray, starts_ns: np.ndarray, mask: np.ndarray) -> pd.Series:
@@ -178,6 +196,8 @@ def main() -> None:
     )
     linear = p.interpolate(method="time", limit_area="inside").to_numpy() * RES_S / 3600.0
     rows.append(_score("linear interpolation", _daily(linear, target.starts_ns, mask), truth))
+    near = _nearest_days(target.e_wh, mask, int(86400 // RES_S))
+    rows.append(_score("nearest days (persistence)", _daily(near, target.starts_ns, mask), truth))
     zeros = np.where(mask, 0.0, target.e_wh)
     rows.append(_score("zero filling", _daily(zeros, target.starts_ns, mask), truth))
     table = pd.DataFrame(rows)
