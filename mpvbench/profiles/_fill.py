@@ -247,15 +247,16 @@ def fill_gaps(
     day = starts.asi8 // (86400 * 10**9)
     res_h = resolution_s / 3600.0
     cov = np.clip(covered_s / resolution_s, 0.0, 1.0)
-    full = covered_s >= resolution_s - 1e-6
+    excluded = np.zeros(n, bool) if excluded is None else np.asarray(excluded, bool)
+    # readings of excluded periods are invalid: nothing there is measured
+    full = (covered_s >= resolution_s - 1e-6) & ~excluded
     with np.errstate(invalid="ignore", divide="ignore"):
-        p_cov = np.where(covered_s > 0, e_meas_wh / (covered_s / 3600.0), np.nan)
+        p_cov = np.where((covered_s > 0) & ~excluded, e_meas_wh / (covered_s / 3600.0), np.nan)
     p_full = np.where(full, p_cov, np.nan)
     source = np.full(n, MISSING, dtype=object)
     source[full] = MEASURED
     sib_used = np.full(n, "", dtype=object)
     fp = np.full(n, np.nan)  # fill power for the uncovered share [W]
-    excluded = np.zeros(n, bool) if excluded is None else np.asarray(excluded, bool)
     need = ~full & ~excluded
     if fill and need.any():
         pot = np.zeros(n) if potential_w is None else np.asarray(potential_w, dtype=float)
