@@ -65,7 +65,8 @@ SHRINK_INTERVALS = 8.0
 DAY_RATIO_FACTOR = 3.0
 #: calibration days with less output than this share of their reference are left out [-]
 MIN_DAY_RATIO = 0.05
-#: e-folding distance of the weight of a day in a fill from own measurements [days]
+#: e-folding distance of the weight of a day in a fill from own measurements [days]; chosen on
+#: ``benchmarks/bench_gapfill.py`` (0.7 gave a lower daily error than 0.4, 1.5, 3 or no decay)
 SELF_DECAY_DAYS = 0.7
 #: clear-sky indices are limited to this (cloud enhancement) [-]
 K_MAX = 1.6
