@@ -11,8 +11,8 @@ readings, readings too far apart, or flagged readings) is filled, in this order:
 3. **Same-site systems**: for each interval, ``potential x k_sibling x c``, with ``k_sibling`` the
    clear-sky index of a system at the same site measured in that interval, and ``c`` a
    calibration of this system against that one (per hour of the day, ratio of energies over the
-   intervals both measured within ``CALIBRATION_DAYS`` of the gap, shrunk towards the all-day
-   ratio); among several siblings the one that reproduced this system best over the calibration
+   intervals both measured within ``CALIBRATION_DAYS`` of the gap — ``CALIBRATION_WIDE_DAYS``
+   inside a long outage — shrunk towards the all-day ratio); among several siblings the one that reproduced this system best over the calibration
    window is used first (``modelled``). Whole days and weeks are filled this way. Twilight
    intervals of such a day, where the sibling's index is unstable, take the day's mean index.
 4. **The system's own measurements around the gap**: ``potential x K(hour)``, with ``K`` the
@@ -55,6 +55,8 @@ SHORT_GAP_S = 3600.0
 MAX_SELF_FILL_S = 3 * 86400.0
 #: half-width of the window over which a system is calibrated against a sibling [days]
 CALIBRATION_DAYS = 14
+#: the same when the system measured nothing within CALIBRATION_DAYS (a long outage) [days]
+CALIBRATION_WIDE_DAYS = 90
 #: half-width of the window of own measurements used for a fill without sibling [days]
 SELF_WINDOW_DAYS = 7
 #: a clear-sky index needs at least this share of the inverter rating as potential [-]
@@ -375,6 +377,24 @@ def _fill_twilight(
     sib_used[idx] = who.reindex(day[idx]).to_numpy()
 
 
+def _rank_siblings(win, siblings, ks, p_full, pot, stable, hour, day) -> list[tuple]:
+    """Siblings calibrated over the window ``win``, best first: (error, id, sibling, k, ratio)."""
+    ranked = []
+    for s, k in zip(siblings, ks):
+        est = k[win] * pot[win]
+        use = np.isfinite(est) & np.isfinite(p_full[win]) & stable[win]
+        ratio = _hour_ratio(
+            np.nan_to_num(p_full[win]), np.nan_to_num(est), hour[win], day[win], use
+        )
+        if ratio is None:
+            continue
+        pred = ratio[hour[win][use]] * est[use]
+        err = np.abs(pred - p_full[win][use]).sum() / max(np.abs(p_full[win][use]).sum(), 1e-9)
+        ranked.append((err, s.system_id, s, k, ratio))
+    ranked.sort(key=lambda r: (r[0], r[1]))
+    return ranked
+
+
 def _fill_from_siblings(
     todo: np.ndarray,
     fp: np.ndarray,
@@ -392,21 +412,12 @@ def _fill_from_siblings(
     n = len(todo)
     ks = [s.k() for s in siblings]
     for a, b in _runs(todo):
-        lo, hi = max(0, a - CALIBRATION_DAYS * per_day), min(n, b + CALIBRATION_DAYS * per_day)
-        win = np.arange(lo, hi)
         ranked = []
-        for s, k in zip(siblings, ks):
-            est = k[win] * pot[win]
-            use = np.isfinite(est) & np.isfinite(p_full[win]) & stable[win]
-            ratio = _hour_ratio(
-                np.nan_to_num(p_full[win]), np.nan_to_num(est), hour[win], day[win], use
-            )
-            if ratio is None:
-                continue
-            pred = ratio[hour[win][use]] * est[use]
-            err = np.abs(pred - p_full[win][use]).sum() / max(np.abs(p_full[win][use]).sum(), 1e-9)
-            ranked.append((err, s.system_id, s, k, ratio))
-        ranked.sort(key=lambda r: (r[0], r[1]))
+        for half_days in (CALIBRATION_DAYS, CALIBRATION_WIDE_DAYS):
+            lo, hi = max(0, a - half_days * per_day), min(n, b + half_days * per_day)
+            ranked = _rank_siblings(np.arange(lo, hi), siblings, ks, p_full, pot, stable, hour, day)
+            if ranked:
+                break
         idx = np.arange(a, b)
         for _err, sid, _s, k, ratio in ranked:
             free = idx[np.isnan(fp[idx])]

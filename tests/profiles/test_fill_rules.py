@@ -65,9 +65,10 @@ def test_longer_gap_without_siblings_stays_missing_except_nights():
     assert (res.source[a:b][~day] == "modelled").all() and (res.p_w[a:b][~day] == 0.0).all()
 
 
-@pytest.mark.parametrize("weeks", [1, 3])
+@pytest.mark.parametrize("weeks", [1, 3, 6])
 def test_weeks_are_filled_from_a_same_site_system(weeks):
-    a = 15 * PER_DAY
+    # six weeks: no own measurement within CALIBRATION_DAYS of the middle: the wide window
+    a = 15 * PER_DAY if weeks < 6 else 2 * PER_DAY
     b = a + weeks * 7 * PER_DAY
     e, c = _hide(*_measured(), a, b)
     other = PotentialSystem(48.89, 8.69, 45.0, 135.0, 800.0, 600.0)
