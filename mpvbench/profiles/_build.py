@@ -225,7 +225,7 @@ def resample_system(
     periods = _flag_periods(flags, system_id)
     invalid = _invalid_mask(ts_ns, periods)
     last_iv = iv[-1] if np.isfinite(iv[-1]) else 0.0
-    starts = _grid(int(ts_ns[0]), int(ts_ns[-1] + last_iv * _NS) + 1, resolution_s)
+    starts = _grid(int(ts_ns[0]), int(ts_ns[-1] + last_iv * _NS), resolution_s)
     bounds = np.append(starts, starts[-1] + int(resolution_s * _NS))
     span = max_span_s(ts_ns, resolution_s, iv)
     e_wh, covered = resample_spans(
@@ -538,7 +538,7 @@ def _resample_from_store(
         head["interval_s"].to_numpy(dtype=float, na_value=np.nan),
     )
     del head
-    starts = _grid(first_ns, last_ns + int(iv_last * _NS) + 1, resolution_s)
+    starts = _grid(first_ns, last_ns + int(iv_last * _NS), resolution_s)
     periods = _flag_periods(flags, system_id)
     reason, excluded = _interval_reasons(starts, resolution_s, periods)
     res_ns = int(resolution_s * _NS)
