@@ -6,7 +6,7 @@ MPV    := $(VENV)/bin/mpvbench
 STAMP  := $(VENV)/.installed
 DEMO   ?= demo-out
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench clean browser
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,8 +23,17 @@ demo: $(STAMP)
 	$(MPV) query "SELECT regexp_replace(source_file, '.*/raw/', '') AS file, source_row, reason FROM quarantine WHERE reason NOT LIKE 'not a SENSOR%' ORDER BY 1, 2 LIMIT 12" --store $(DEMO)/store
 	$(MPV) query "SELECT system_id, site, tilt_deg, azimuth_deg, module_count, module_wp, ac_power_w FROM systems ORDER BY system_id" --store $(DEMO)/store
 	$(MPV) simulate examples/demo-study.toml --store $(DEMO)/store --out $(DEMO)/results
+	@echo "Report: $$($(MPV) report $(DEMO)/results)"
 
-test: $(STAMP)
+# headless Chromium for the report's browser test: installed with apt when running as root
+browser:
+	@if command -v chromedriver >/dev/null 2>&1; then :; \
+	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null) \
+	  || echo "Note: chromium could not be installed; the headless browser test will be skipped"; \
+	else echo "Note: no chromedriver and not root; the headless browser test will be skipped"; fi
+
+test: $(STAMP) browser
 	$(VENV)/bin/ruff check mpvbench tests benchmarks
 	$(PY) -m pytest --nbmake
 

@@ -11,7 +11,8 @@ Results folder
     with dotted names (``beta``, ``qcontrol.mode``, ``bes.soc_init``...; the same names a sweep
     uses), its ``seed``, the resulting MPV penetration ``alpha``, the number of MPVs ``n_mpv``, the
     MPV profile source used (``profile_source_used``: "store" or "simbench") and the module power
-    used (``gamma2_wp_used``, differs from ``gamma2_wp`` under an ``alpha_target``).
+    used (``gamma2_wp_used``, differs from ``gamma2_wp`` under an ``alpha_target``), and the number
+    of store steps filled from SimBench profiles (``mpv_fallback_steps``, summed over zones).
 ``metrics.parquet``
     One row per scenario, the columns of :mod:`mpvbench.simulate.metrics`.
 ``bus.parquet``
@@ -362,6 +363,7 @@ def run_scenario(
             "n_mpv": int(len(scenario.mpv)),
             "profile_source_used": str(info.get("profile_source", "")),
             "gamma2_wp_used": float(info.get("gamma2_wp", config.gamma2_wp)),
+            "mpv_fallback_steps": int(info.get("mpv_fallback_steps", 0)),
         },
         metrics=scenario_metrics(scenario, result),
         tables=tables,
