@@ -34,6 +34,16 @@ Choices where the paper is silent (or cannot be followed literally)
       deviations; the cases run without measurement noise (set ``base.noise`` to add it).
     * Case 1 writes metrics only (``outputs = "metrics"``): its per-step tables would hold about
       10^8 rows.
+
+``conventions="pide"`` (the settings of the authors' job scripts, docs/conventions.md)
+    Case 1: ``execution_script_cs1.ipynb`` cell 6 and ``exe_server_master_cs1_job.sh:44-69``:
+    35 130 steps from SimBench day 0 (not the paper's 100 days), PV-BES-2 (not 3), SoC start 5 %,
+    beta 0, 25, 50, 75, 100 %, gamma1 600/800/1000 W, gamma2 800/1200/1600/2000 Wp.
+    Cases 2 and 3: ``exe_server_master_cs2_job.sh:68-87`` and ``..._cs3_job.sh:68-87``: 96 steps
+    from day 180 (step 17 280, labelled 29.06.2016 01:00), SoC start 0 %, beta 100 %, gamma1
+    800 W, gamma2 2000 Wp; case 2 with PV-BES-2 and the four Q modes, case 3 with Q(V) and
+    PV-BES-1, -2, -3 and BES-1. The code averages 100 Monte Carlo runs; one repetition is run
+    here unless ``repeats`` is raised.
 """
 
 from __future__ import annotations
@@ -74,7 +84,65 @@ def _base(*, start: str, n_steps: int, strategy: str) -> ScenarioConfig:
     )
 
 
-def case_study(number: int, *, n_steps: int | None = None, seed: int = 0) -> StudyConfig:
+#: case 1 sweep of the authors' job script (exe_server_master_cs1_job.sh:44-69)
+PIDE_CASE1_BETA = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: case 1 length of the authors' notebook (execution_script_cs1.ipynb, --episode_limit 35130)
+PIDE_CASE1_STEPS = 35_130
+
+
+def _pide_case(number: int, seed: int) -> StudyConfig:
+    from mpvbench.simulate.conventions import PIDE, pide_start
+
+    base = ScenarioConfig(
+        scenario_id="base",
+        grid=CASE_GRID,
+        start=pide_start(180),
+        n_steps=96,
+        beta=1.0,
+        gamma1_w=800.0,
+        gamma2_wp=2000.0,
+        profile_source="simbench",
+        strategy="PV-BES-2",
+        qcontrol=QControlConfig(mode="qv"),
+        bes=BesConfig(soc_init=0.0),
+        conventions=PIDE,
+    )
+    if number == 1:
+        base = dataclasses.replace(
+            base,
+            start=pide_start(0),
+            n_steps=PIDE_CASE1_STEPS,
+            bes=BesConfig(soc_init=0.05),
+        )
+        return StudyConfig(
+            name="case1-sensitivity-pide",
+            base=base,
+            sweep={
+                "beta": list(PIDE_CASE1_BETA),
+                "gamma1_w": list(CASE1_GAMMA1_W),
+                "gamma2_wp": list(CASE1_GAMMA2_WP),
+            },
+            seed=seed,
+            outputs="metrics",
+        )
+    if number == 2:
+        return StudyConfig(
+            name="case2-qcontrol-pide",
+            base=base,
+            sweep={"qcontrol.mode": ["qv", "cosphi_p", "fixed_cosphi", "none"]},
+            seed=seed,
+        )
+    return StudyConfig(
+        name="case3-strategies-pide",
+        base=base,
+        sweep={"strategy": ["PV-BES-1", "PV-BES-2", "PV-BES-3", "BES-1"]},
+        seed=seed,
+    )
+
+
+def case_study(
+    number: int, *, n_steps: int | None = None, seed: int = 0, conventions: str = "mpvbench"
+) -> StudyConfig:
     """One of the paper's case studies.
 
     Parameters
@@ -86,8 +154,14 @@ def case_study(number: int, *, n_steps: int | None = None, seed: int = 0) -> Stu
         Shorten (or lengthen) every scenario, e.g. for a demo; default: the paper's length.
     seed : int
         Study seed.
+    conventions : {"mpvbench", "pide"}
+        "pide": the settings of the authors' job scripts (module docstring).
     """
-    if number == 1:
+    if conventions not in ("mpvbench", "pide"):
+        raise ConfigError(f"conventions must be 'mpvbench' or 'pide', got {conventions!r}")
+    if conventions == "pide" and number in CASE_NUMBERS:
+        study = _pide_case(number, seed)
+    elif number == 1:
         study = StudyConfig(
             name="case1-sensitivity",
             base=_base(start=CASE1_START, n_steps=9600, strategy="PV-BES-3"),

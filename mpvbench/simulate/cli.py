@@ -10,6 +10,11 @@ import click
 #: metrics shown in the summary table, in this order (when present)
 SUMMARY_COLUMNS = (
     "alpha",
+    "alpha_pide",
+    "paper_vm_pu",
+    "paper_gl_mwh",
+    "paper_tl_percent",
+    "paper_ll_percent",
     "vm_mean_pu",
     "vm_min_pu",
     "vm_max_pu",
@@ -85,7 +90,13 @@ def summary_table(result) -> str:
     help="'metrics' skips the per-step tables [default: the study's setting].",
 )
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty results folder.")
-def simulate_command(study, case, steps, store_path, out, workers, outputs, overwrite):
+@click.option(
+    "--conventions",
+    type=click.Choice(["mpvbench", "pide"]),
+    help="'pide': the authors' published code where the paper is silent or differs "
+    "(docs/conventions.md) [default: the study's setting, 'mpvbench' for --case].",
+)
+def simulate_command(study, case, steps, store_path, out, workers, outputs, overwrite, conventions):
     """Run a grid-impact study and write its results folder.
 
     STUDY is a TOML study file (see examples/study.toml): a [base] scenario and a [sweep] of
@@ -98,6 +109,7 @@ def simulate_command(study, case, steps, store_path, out, workers, outputs, over
       mpvbench simulate examples/study.toml --out results/demo
       mpvbench simulate --case 2 --out results/case2
       mpvbench simulate --case 1 --steps 96 --workers 2 --outputs metrics
+      mpvbench simulate --case 2 --conventions pide --out results/case2-pide
     """
     from mpvbench.simulate.cases import case_study
     from mpvbench.simulate.config import load_study
@@ -105,7 +117,14 @@ def simulate_command(study, case, steps, store_path, out, workers, outputs, over
 
     if (study is None) == (case is None):
         raise click.UsageError("give either a STUDY file or --case 1|2|3")
-    config = case_study(int(case)) if case else load_study(study)
+    if case:
+        config = case_study(int(case), conventions=conventions or "mpvbench")
+    else:
+        config = load_study(study)
+        if conventions is not None:
+            config = dataclasses.replace(
+                config, base=dataclasses.replace(config.base, conventions=conventions)
+            )
     if steps is not None:
         config = dataclasses.replace(config, base=dataclasses.replace(config.base, n_steps=steps))
     needed = any(s.profile_source == "store" for s in config.scenarios())

@@ -72,6 +72,7 @@ Strategy = Literal["none", "PV-1", "BES-1", "PV-BES-1", "PV-BES-2", "PV-BES-3"]
 QMode = Literal["none", "qv", "cosphi_p", "fixed_cosphi"]
 Engine = Literal["batched", "runpp"]
 ProfileSource = Literal["auto", "store", "simbench"]
+Conventions = Literal["mpvbench", "pide"]
 
 
 @dataclass(frozen=True)
@@ -165,6 +166,9 @@ class ScenarioConfig:
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     pv_at_bes_buses: bool = True  # the paper adds a PV system at every BES bus
     engine: Engine = "batched"
+    # "pide": follow the authors' published code where the paper is silent or differs
+    # (mpvbench.simulate.conventions, docs/conventions.md); "mpvbench": mpvbench's own choices
+    conventions: Conventions = "mpvbench"
     seed: int = 0
 
     def __post_init__(self) -> None:

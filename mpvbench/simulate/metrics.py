@@ -19,6 +19,16 @@ Paper metrics:
 ``tl_mean_percent`` TL: mean over steps of the mean transformer loading [%].
 ``ll_mean_percent`` LL: mean over steps of the mean line loading, eq. (BES-10) [%].
 
+The paper's four figures as the study's ``conventions`` define them
+(:func:`mpvbench.simulate.conventions.paper_metrics`; docs/conventions.md):
+
+``paper_vm_pu``, ``paper_gl_mwh``, ``paper_tl_percent``, ``paper_ll_percent``: under "mpvbench" the
+same values as ``vm_mean_pu``, ``gl_mwh``, ``tl_mean_percent``, ``ll_mean_percent``; under "pide"
+VM is the maximum over steps of the mean LV-bus voltage, TL the first transformer's mean loading,
+LL each line's maximum loading averaged over the lines, GL the same energy (the code's own figure
+is the sum of MW, ``gl_mw``). ``alpha_pide``: the penetration as the code computes it (NaN under
+"mpvbench").
+
 Further indicators:
 
 ``vm_min_pu``, ``vm_max_pu``: extreme bus voltages over all buses and steps [pu].
@@ -321,12 +331,16 @@ def scenario_metrics(scenario: Any, result: Any) -> dict[str, Any]:
         )
     )
     row.update(exchange_metrics(result.ext_grid_p_mw, step_hours=step_hours))
+    sgen_mask, storage_mask = ctrl.sgen_mask, ctrl.storage_mask
+    if getattr(cfg, "conventions", "mpvbench") == "pide":  # q is set per step, not by the engine
+        sgen_mask = ~mpv_mask & net.sgen.in_service.to_numpy(bool)
+        storage_mask = net.storage.in_service.to_numpy(bool)
     row.update(
         reactive_metrics(
             result.sgen_q_mvar,
             result.storage_q_mvar,
-            sgen_mask=ctrl.sgen_mask,
-            storage_mask=ctrl.storage_mask,
+            sgen_mask=sgen_mask,
+            storage_mask=storage_mask,
             step_hours=step_hours,
         )
     )
@@ -347,6 +361,24 @@ def scenario_metrics(scenario: Any, result: Any) -> dict[str, Any]:
         )
     else:
         row.update(bes_metrics(np.zeros((1, 0)), np.zeros((1, 0)), np.zeros(0), step_hours=1.0))
+    from mpvbench.simulate.conventions import paper_metrics
+
+    conventions = getattr(cfg, "conventions", "mpvbench")
+    lv_mask = (net.bus.vn_kv.to_numpy(dtype=float) < 1.0) & net.bus.in_service.to_numpy(bool)
+    row.update(
+        paper_metrics(
+            conventions,
+            vm_pu=result.vm_pu,
+            lv_bus_mask=lv_mask,
+            line_loading_percent=result.line_loading_percent,
+            line_pl_mw=result.line_pl_mw,
+            trafo_loading_percent=result.trafo_loading_percent,
+            trafo_pl_mw=result.trafo_pl_mw,
+            step_hours=step_hours,
+        )
+    )
+    info = getattr(scenario, "info", None) or {}
+    row["alpha_pide"] = float(info.get("alpha_pide", float("nan")))
     row["alpha"] = float(scenario.alpha)
     row["n_steps"] = int(np.asarray(result.vm_pu).shape[0])
     row["iterations_max"] = int(np.max(result.iterations)) if len(result.iterations) else 0

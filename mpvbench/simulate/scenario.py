@@ -185,6 +185,10 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
         On an unknown grid, a window outside the profile year, a step length other than 15 min, or
         ``profile_source="store"`` without usable store data.
     """
+    if config.conventions == "pide":  # the authors' code, step by step
+        from mpvbench.simulate.conventions import build_pide_scenario
+
+        return build_pide_scenario(config, store=store)
     if config.step_minutes != STEP_MINUTES:
         raise ConfigError(
             f"step_minutes must be {STEP_MINUTES} (the SimBench profile step), got "
