@@ -553,6 +553,10 @@ def build_pide_scenario(config, *, store: Any = None):
         scaled[window], scaled.std(axis=0), NOISE_DIVISOR["mpv"], rngs["noise_mpv"]
     )
     alpha_pide = pide_alpha(mpv_table, load_p)
+    # the code's PV penetration (core:1353-1371): every sgen column of its PV table (the MPV
+    # sgens too, at their static 0.99 gamma1 times the profile of the PV at their bus)
+    pv_table = np.concatenate([pv_avail, sg_year[window][:, n_pv:]], axis=1)
+    pv_penetration_pide = pide_alpha(pv_table, load_p)
     # every MPV reads the column of the last PV controller's loop variable (pv_idx, the last PV
     # sgen; helper_powergrid_control_rbc_pp.py:351, 386-401)
     mpv_p = np.minimum(mpv_table[:, n_pv - 1], w_to_mw(config.gamma1_w))
@@ -702,6 +706,7 @@ def build_pide_scenario(config, *, store: Any = None):
         "alpha_target_reached": None,
         "pv_at_bes_sgens": pv_at_bes,
         "alpha_pide": alpha_pide,
+        "pv_penetration_pide": pv_penetration_pide,
         "n_pv_controlled": n_pv,
         "n_mpv": n_mpv,
     }

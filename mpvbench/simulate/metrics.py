@@ -26,8 +26,8 @@ The paper's four figures as the study's ``conventions`` define them
 same values as ``vm_mean_pu``, ``gl_mwh``, ``tl_mean_percent``, ``ll_mean_percent``; under "pide"
 VM is the maximum over steps of the mean LV-bus voltage, TL the first transformer's mean loading,
 LL each line's maximum loading averaged over the lines, GL the same energy (the code's own figure
-is the sum of MW, ``gl_mw``). ``alpha_pide``: the penetration as the code computes it (NaN under
-"mpvbench").
+is the sum of MW, ``gl_mw``). ``alpha_pide``, ``pv_penetration_pide``: the MPV and PV
+penetrations as the code computes them (NaN under "mpvbench").
 
 Further indicators:
 
@@ -379,6 +379,7 @@ def scenario_metrics(scenario: Any, result: Any) -> dict[str, Any]:
     )
     info = getattr(scenario, "info", None) or {}
     row["alpha_pide"] = float(info.get("alpha_pide", float("nan")))
+    row["pv_penetration_pide"] = float(info.get("pv_penetration_pide", float("nan")))
     row["alpha"] = float(scenario.alpha)
     row["n_steps"] = int(np.asarray(result.vm_pu).shape[0])
     row["iterations_max"] = int(np.max(result.iterations)) if len(result.iterations) else 0

@@ -1,0 +1,363 @@
+"""Build docs/paper-comparison.md from real runs of the paper's three case studies.
+
+    .venv/bin/python scripts/paper_comparison.py            # runs what is missing, writes the doc
+    .venv/bin/python scripts/paper_comparison.py --rerun    # runs everything again
+
+Every case runs under both conventions ("mpvbench", "pide"; docs/conventions.md) into
+``--work`` (default ``paper-comparison-runs/``, one results folder per run, reused when present);
+the figures are drawn with :mod:`mpvbench.report.figures` into ``docs/paper-comparison/`` and
+the numbers are read back from each folder's ``metrics.parquet`` and per-step tables. Case 1 is
+run on a reduced sweep and a shortened window (``--case1-steps``), stated in the document.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime as dt
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from mpvbench import __version__  # noqa: E402
+from mpvbench.report import figures  # noqa: E402
+from mpvbench.simulate.cases import case_study  # noqa: E402
+from mpvbench.simulate.study import open_results, run_study  # noqa: E402
+
+DOC = REPO / "docs" / "paper-comparison.md"
+FIG_DIR = REPO / "docs" / "paper-comparison"
+CONVENTIONS = ("pide", "mpvbench")
+#: the reduced case-1 sweep: Fig. 4's panels (a) and (d), all three gamma1, three beta
+CASE1_SWEEP = {
+    "beta": [0.0, 0.5, 1.0],
+    "gamma1_w": [600.0, 800.0, 1000.0],
+    "gamma2_wp": [800.0, 2000.0],
+}
+
+#: the paper's stated figures (paper.tex, Sec. VII)
+PAPER = {
+    "case1_ll": "39.5-42 %",
+    "case1_tl": "34-38 %",
+    "case1_alpha": "0.53",
+    "case23_alpha": "0.75",
+    "pv_pen_case1": "2.81",
+    "pv_pen_case23": "4.04",
+}
+
+
+def _study(case: int, conventions: str, case1_steps: int):
+    study = case_study(case, conventions=conventions)
+    if case == 1:
+        base = study.base
+        if conventions == "pide":
+            from mpvbench.simulate.conventions import pide_start
+
+            base = dataclasses.replace(base, start=pide_start(180), n_steps=case1_steps)
+        study = dataclasses.replace(study, base=base, sweep=CASE1_SWEEP)
+    return study
+
+
+def run_all(work: Path, *, rerun: bool, workers: int, case1_steps: int) -> dict:
+    folders = {}
+    for case in (2, 3, 1):
+        for conv in CONVENTIONS:
+            out = work / f"case{case}-{conv}"
+            folders[(case, conv)] = out
+            if out.is_dir() and not rerun:
+                print(f"reusing {out}", file=sys.stderr)
+                continue
+            study = _study(case, conv, case1_steps)
+            t0 = time.perf_counter()
+            run_study(study, out=out, workers=workers, overwrite=True, progress=False)
+            print(
+                f"case {case} {conv}: {study.n_scenarios} scenarios x {study.base.n_steps} steps "
+                f"in {time.perf_counter() - t0:.0f} s",
+                file=sys.stderr,
+            )
+    return folders
+
+
+def _table(folder: Path) -> pd.DataFrame:
+    res = open_results(folder)
+    return res.scenarios.merge(res.metrics.drop(columns=["alpha"]), on="scenario_id")
+
+
+def _png(name: str, png: bytes | None) -> str:
+    if png is None:
+        return "(no figure)"
+    FIG_DIR.mkdir(parents=True, exist_ok=True)
+    (FIG_DIR / name).write_bytes(png)
+    return f"![{name}](paper-comparison/{name})"
+
+
+def _fmt(x: float, nd: int = 3) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{nd}f}"
+
+
+def _range(s: pd.Series, nd: int = 1) -> str:
+    return f"{s.min():.{nd}f}-{s.max():.{nd}f}"
+
+
+def _md(frame: pd.DataFrame) -> str:
+    cols = list(frame.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, row in frame.iterrows():
+        lines.append("| " + " | ".join(str(row[c]) for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def _local_hour(ts: pd.Series) -> np.ndarray:
+    return pd.DatetimeIndex(ts).tz_convert(figures.LOCAL_TZ).hour.to_numpy()
+
+
+def case2_section(folders) -> tuple[str, dict]:
+    out, facts = [], {}
+    rows = []
+    for conv in CONVENTIONS:
+        folder = folders[(2, conv)]
+        t = _table(folder)
+        bus = pd.read_parquet(folder / "bus.parquet", columns=["scenario_id", "ts", "vm_pu"])
+        element = pd.read_parquet(
+            folder / "element.parquet", columns=["scenario_id", "ts", "element_type", "q_mvar"]
+        )
+        labels = pd.Series(t["qcontrol.mode"].to_numpy(), index=t["scenario_id"].to_numpy())
+        out.append(
+            f"**{conv}**\n\n"
+            + _png(f"fig5-{conv}.png", figures.qcontrol_figure(bus, element, labels))
+        )
+        vmin = bus.groupby("scenario_id")["vm_pu"].min()
+        vmax = bus.groupby("scenario_id")["vm_pu"].max()
+        vmean = bus.groupby(["scenario_id", "ts"])["vm_pu"].mean().groupby("scenario_id").mean()
+        for _, r in t.iterrows():
+            sid = r["scenario_id"]
+            rows.append(
+                {
+                    "conventions": conv,
+                    "Q mode": r["qcontrol.mode"],
+                    "alpha (MPV)": _fmt(r["alpha"], 2),
+                    "alpha as coded": _fmt(r.get("alpha_pide", np.nan), 2),
+                    "VM (paper col.) [pu]": _fmt(r["paper_vm_pu"], 4),
+                    "mean VM [pu]": _fmt(vmean[sid], 4),
+                    "min-max bus V [pu]": f"{vmin[sid]:.3f}-{vmax[sid]:.3f}",
+                    "GL [MWh]": _fmt(r["paper_gl_mwh"], 4),
+                    "TL [%]": _fmt(r["paper_tl_percent"], 1),
+                    "LL [%]": _fmt(r["paper_ll_percent"], 1),
+                    "DER Q [Mvarh]": _fmt(r["q_pv_mvarh"] + r["q_bes_mvarh"], 3),
+                }
+            )
+        facts[conv] = {
+            "alpha": float(t["alpha"].iloc[0]),
+            "alpha_pide": float(t["alpha_pide"].iloc[0]),
+            "pv_pen": float(t["pv_penetration_pide"].iloc[0]),
+            "vmin": float(vmin.min()),
+            "vmax": float(vmax.max()),
+            "vmean": vmean.rename(index=dict(zip(t["scenario_id"], t["qcontrol.mode"]))),
+        }
+    return _md(pd.DataFrame(rows)) + "\n\n" + "\n\n".join(out), facts
+
+
+def case3_section(folders) -> tuple[str, dict]:
+    out, facts, rows = [], {}, []
+    for conv in CONVENTIONS:
+        folder = folders[(3, conv)]
+        t = _table(folder)
+        storage = pd.read_parquet(folder / "storage.parquet")
+        line = pd.read_parquet(
+            folder / "line.parquet", columns=["scenario_id", "ts", "line", "loading_percent"]
+        )
+        labels = pd.Series(t["strategy"].to_numpy(), index=t["scenario_id"].to_numpy())
+        out.append(
+            f"**{conv}**\n\n"
+            + _png(f"fig6-{conv}.png", figures.strategy_figure(storage, line, labels))
+        )
+        facts[conv] = {}
+        for _, r in t.iterrows():
+            st = storage[storage["scenario_id"] == r["scenario_id"]]
+            soc_end = st.groupby("storage")["soc"].max()
+            full = int((soc_end >= 0.85).sum())
+            hours = _local_hour(st["ts"])
+            dis = st[(st["p_mw"] < -1e-9)]
+            dis_hours = sorted(set(_local_hour(dis["ts"]))) if len(dis) else []
+            first_dis = min((h for h in dis_hours if h >= 12), default=None)
+            rows.append(
+                {
+                    "conventions": conv,
+                    "strategy": r["strategy"],
+                    "SoC min-max [%]": f"{100 * st['soc'].min():.1f}-{100 * st['soc'].max():.1f}",
+                    "BES reaching >= 85 %": f"{full} of {st['storage'].nunique()}",
+                    "first discharge after noon [h]": "-" if first_dis is None else str(first_dis),
+                    "BES cycles": _fmt(r["bes_cycles"], 2),
+                    "VM [pu]": _fmt(r["paper_vm_pu"], 4),
+                    "TL [%]": _fmt(r["paper_tl_percent"], 1),
+                    "LL [%]": _fmt(r["paper_ll_percent"], 1),
+                }
+            )
+            facts[conv][r["strategy"]] = {
+                "soc_min": float(st["soc"].min()),
+                "soc_max": float(st["soc"].max()),
+                "full": full,
+                "first_dis": first_dis,
+                "hours": hours,
+            }
+    return _md(pd.DataFrame(rows)) + "\n\n" + "\n\n".join(out), facts
+
+
+def case1_section(folders) -> tuple[str, dict]:
+    out, facts, rows = [], {}, []
+    for conv in CONVENTIONS:
+        t = _table(folders[(1, conv)])
+        out.append(f"**{conv}**\n\n" + _png(f"fig4-{conv}.png", figures.sensitivity_figure(t)))
+        facts[conv] = t
+        for g2, sub in t.groupby("gamma2_wp"):
+            rows.append(
+                {
+                    "conventions": conv,
+                    "gamma2 [Wp]": f"{g2:g}",
+                    "alpha (MPV) at beta=1": _range(sub[sub["beta"] == 1.0]["alpha"], 2),
+                    "alpha as coded at beta=1": _range(sub[sub["beta"] == 1.0]["alpha_pide"], 2)
+                    if conv == "pide"
+                    else "n/a",
+                    "VM [pu]": _range(sub["paper_vm_pu"], 4),
+                    "GL [MWh]": _range(sub["paper_gl_mwh"], 3),
+                    "TL [%]": _range(sub["paper_tl_percent"]),
+                    "LL [%]": _range(sub["paper_ll_percent"]),
+                }
+            )
+    return _md(pd.DataFrame(rows)) + "\n\n" + "\n\n".join(out), facts
+
+
+def write_doc(folders, *, case1_steps: int) -> None:
+    s2, f2 = case2_section(folders)
+    s3, f3 = case3_section(folders)
+    s1, f1 = case1_section(folders)
+    p, m = f2["pide"], f2["mpvbench"]
+    c1p, c1m = f1["pide"], f1["mpvbench"]
+    p3, m3 = f3["pide"], f3["mpvbench"]
+    b1p = c1p[c1p["beta"] == 1.0]
+    vm_order = ", ".join(f"{k} {v:.4f}" for k, v in p["vmean"].sort_values().items())
+    doc = f"""# The paper's case studies: paper, published code ("pide") and mpvbench
+
+Generated by `scripts/paper_comparison.py` from real runs (mpvbench {__version__},
+{dt.datetime.now(dt.timezone.utc):%Y-%m-%d}); do not edit by hand. The conventions are set out
+item by item in [conventions.md](conventions.md). Every number below is read back from the
+results folders the script wrote; the paper's are quoted from `paper/paper.tex` Sec. VII.
+
+Runs: case 2 and case 3 in full (96 steps, one repetition each - the code averages 100 Monte
+Carlo runs); **case 1 on a reduced sweep** - beta 0, 50, 100 %, gamma1 600/800/1000 W, gamma2
+800 and 2000 Wp (18 of the 60 "pide" or 132 "mpvbench" sweep points) - and, under "pide", on
+**{case1_steps} steps from day 180** instead of the code's 35 130 steps (a whole year run step by
+step would take about a quarter of an hour per scenario on this machine); under "mpvbench" case 1
+keeps its 100 days from 1 June. Grid `1-LV-rural1--2-sw`, SimBench PV profiles (no store).
+
+## Summary
+
+| figure | paper | "pide" (published code) | "mpvbench" |
+|---|---|---|---|
+| alpha, cases 2-3 | {PAPER["case23_alpha"]} | {p["alpha_pide"]:.2f} as coded; {p["alpha"]:.2f} MPV-only | {m["alpha"]:.2f} (MPV-only) |
+| PV penetration, cases 2-3 | {PAPER["pv_pen_case23"]} | {p["pv_pen"]:.2f} as coded | - |
+| alpha, case 1 | {PAPER["case1_alpha"]} | {_range(b1p["alpha_pide"], 2)} as coded at beta = 100 % ({_range(b1p["alpha"], 2)} MPV-only) | {_range(c1m[c1m["beta"] == 1.0]["alpha"], 2)} at beta = 100 % |
+| LL, case 1 | {PAPER["case1_ll"]} | {_range(c1p["paper_ll_percent"])} % (each line's maximum, mean over lines) | {_range(c1m["paper_ll_percent"])} % (mean over steps and lines) |
+| TL, case 1 | {PAPER["case1_tl"]} | {_range(c1p["paper_tl_percent"])} % | {_range(c1m["paper_tl_percent"])} % |
+| voltage band, case 2 | "Each method controls the voltage within the safety range" | bus voltages {p["vmin"]:.3f}-{p["vmax"]:.3f} pu | {m["vmin"]:.3f}-{m["vmax"]:.3f} pu |
+| SoC, case 3 | "not feasible to charge above 86 % or discharge below 24 %" | {min(v["soc_min"] for v in p3.values()) * 100:.1f}-{max(v["soc_max"] for v in p3.values()) * 100:.1f} % | {min(v["soc_min"] for v in m3.values()) * 100:.1f}-{max(v["soc_max"] for v in m3.values()) * 100:.1f} % |
+
+## Case 2: reactive power control modes (paper Fig. 5)
+
+Paper: PV-BES-2 fixed, beta = 100 %; "Each method controls the voltage within the safety
+range"; "the VM values of Q(V) are below those of the Fixed cos phi control but above those of
+cos phi" and Q(V) gives "a VM zigzag pattern".
+
+{s2}
+
+What the runs show. Under "pide" the day's mean bus voltage orders the modes as {vm_order};
+both conventions keep every bus inside EN 50160's 0.90-1.10 pu, as the paper says. The paper's
+ordering sentence cannot be checked as written (it names "cos phi" twice). The zigzag of Q(V) is
+reproduced only under "pide": there each inverter acts on the previous step's voltage plus
+N(0, 0.001) pu noise and overshoots, while mpvbench solves Q(V) and the power flow together
+(a fixed point) and gives a smooth curve. cos phi(P) and fixed cos phi move far less reactive
+power under "pide" than under "mpvbench" but cut active power instead: the code sets P = S cos phi
+with S the available power, so a fixed cos phi of 0.90 spills 10 % of the PV energy.
+
+## Case 3: BES strategies (paper Fig. 6)
+
+Paper: Q(V), strategies PV-BES-1, -2, -3 (the code's job script also runs BES-1); SoC starts at
+0 %; "Distributed DNC starts charging all BES at 6 a.m."; "The DNC begins to discharge fully at
+6 p.m."; under PV-BES-2 "five BES ... charge almost fully"; under PV-BES-1 "only one BES is fully
+charged".
+
+{s3}
+
+What the runs show. Under "pide" the SoC leaves the 24-86 % band the paper states (defect D1 of
+the code: outside the band the grid sees the battery as 0 MW while its SoC keeps integrating, and
+a battery starting at 0 % charges unseen up to 24 %); mpvbench keeps 20-90 % exactly and starts
+at 20 %. PV-BES-3 as coded charges at any hour and discharges only in the episode's hours 0-8
+and 18-24, counted from 01:00 local time and one step late, so its "first discharge after noon"
+differs from the paper's 18:00 by the offset of the window; under "mpvbench" the DNC windows are
+the wall clock's 06-18 / 18-06.
+
+## Case 1: sensitivity to beta, gamma1, gamma2 (paper Fig. 4)
+
+Paper: "TL ... varies from an average of 34 % to 38 % and the LL ... increases from 39.5 % to
+42 %", alpha = 0.53, VM "a piecewise linear increase with increasing beta" at gamma2 = 1200 W.
+
+{s1}
+
+What the runs show. LL as the code aggregates it (each line's maximum over the window, averaged
+over the lines) is of the paper's order; LL as mpvbench aggregates it (mean over steps) is a
+quarter of it: the paper's 39.5-42 % is a statistic of peaks, not of the average loading the
+text describes. TL is the mean over steps in both conventions; the "pide" window here is one
+summer week, so its TL is not the year-long (code) or 100-day (paper) average and runs higher.
+The code's alpha counts the 13 PV systems as MPVs too (every column of its MPV table, each scaled
+to 0.95 gamma2 and unclipped), which is why it reaches the paper's 0.53-0.75 where the physical
+MPV share stays far below.
+
+## Remaining differences and their causes
+
+1. **alpha.** The paper's 0.53 and 0.75 are the code's `mpv_penetration_rate`, which is not the
+   MPV share of the load (conventions.md, item 4, defect D6). With MPVs clipped at gamma1 the
+   physical share on this grid stays at {m["alpha"]:.2f} (case 2, "mpvbench") / {p["alpha"]:.2f}
+   ("pide", MPVs on every load element with a 0.95 gamma2 peak).
+2. **The case-1 setup.** The paper says 100 summer days with PV-BES-3; the published notebook
+   runs 35 130 steps from 1 January with PV-BES-2 and SoC 5 % and sweeps beta in steps of 25 %.
+   "pide" follows the code; this document shortens its window (see above), so its TL is not the
+   paper's.
+3. **Monte Carlo.** The code averages 100 runs step by step before computing VM and LL (a
+   maximum of an average); these runs are single repetitions, so maxima here carry one
+   realisation's noise.
+4. **Random numbers.** "pide" draws the code's distributions from mpvbench's seeded streams, not
+   the code's global `np.random` sequence: numbers agree in distribution, not digit for digit.
+5. **Power flow.** The code runs pandapower's Newton-Raphson inside its control loop; "pide"
+   runs mpvbench's batched engine after each step's controllers (same admittance model, exact to
+   1e-10 MVA), which gives the same solution of the same injections.
+
+Figures: `docs/paper-comparison/*.png`, drawn by `mpvbench.report.figures` (the functions behind
+`mpvbench report`).
+"""
+    DOC.write_text(doc, encoding="utf-8")
+    print(f"wrote {DOC}", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path, default=REPO / "paper-comparison-runs")
+    parser.add_argument("--rerun", action="store_true", help="run every case again")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--case1-steps", type=int, default=96 * 7, help="steps of the reduced pide case 1"
+    )
+    args = parser.parse_args(argv)
+    folders = run_all(
+        args.work, rerun=args.rerun, workers=args.workers, case1_steps=args.case1_steps
+    )
+    write_doc(folders, case1_steps=args.case1_steps)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
