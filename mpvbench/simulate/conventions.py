@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -53,6 +54,8 @@ __all__ = [
     "pv_setpoints",
     "storage_q_of_v",
     "dispatch_request",
+    "BatteryState",
+    "batteries_step",
     "pide_alpha",
     "paper_metrics",
     "build_pide_scenario",
@@ -406,6 +409,93 @@ def _limit_request(p_mw: float, soc_percent: float, max_p_mw: float, min_p_mw: f
     return 0.0
 
 
+@dataclass
+class BatteryState:
+    """What the code's battery controllers carry from step to step (arrays of n_storage)."""
+
+    soc_percent: np.ndarray  # SoC [%]
+    p_self_mw: np.ndarray  # each controller's own power, the one its SoC integrates [MW]
+    net_p_mw: np.ndarray  # what ``net.storage.p_mw`` holds, read by PV-BES-3 [MW]
+
+
+def batteries_step(
+    strategy: str,
+    state: BatteryState,
+    *,
+    step: int,
+    dt_h: float,
+    e_max_mwh: np.ndarray,
+    p_max_mw: np.ndarray,
+    p_min_mw: np.ndarray,
+    sn_mva: np.ndarray,
+    bus: np.ndarray,
+    zone: np.ndarray,
+    sgen_p_mw: np.ndarray,
+    sgen_bus: np.ndarray,
+    sgen_zone: np.ndarray,
+    load_p_mw: np.ndarray,
+    load_bus: np.ndarray,
+    load_zone: np.ndarray,
+    vm_meas_pu: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One step of every battery, in index order, as ``StorageController.time_step`` runs it.
+
+    Battery ``i``: from the second step on, a fresh efficiency and self-discharge
+    (1 + N(0, 0.001) each, drawn from ``rng`` in that order), the SoC moved by its own previous
+    power ``p * eta * dt`` (defect D2) and clamped, then self-discharge in %-points of a MWh
+    quantity (D3) (``storage_controller.py:761-779, 875-901``); its strategy's request
+    (:func:`dispatch_request`) is written to ``net_p_mw`` at once, so battery ``i + 1`` of
+    PV-BES-3 sees it (``:1226, 1279, 1334``), while batteries after ``i`` still hold what the grid
+    saw at the previous step; the request is clipped by the SoC thresholds and power limits and
+    goes through Q(V) (:func:`storage_q_of_v`). Finally ``write_to_net`` (``:694-721``): a
+    battery outside 24-86 % is written as 0 MW, 0 Mvar (D1), and ``net_p_mw`` becomes what the
+    grid sees.
+
+    Returns
+    -------
+    tuple of arrays
+        Power the grid sees (charging positive) [MW], reactive injection the grid sees
+        (generator convention) [Mvar], SoC after the step [%], and the power the SoC integrates [MW].
+    """
+    n = len(state.soc_percent)
+    soc = state.soc_percent
+    q_written = np.zeros(n)
+    for i in range(n):
+        if step > 0:
+            eff = EFFICIENCY * (1.0 + rng.normal(0.0, PARAM_ERROR_SIGMA))
+            sd = SELF_DISCHARGE_PER_DAY * (1.0 + rng.normal(0.0, PARAM_ERROR_SIGMA))
+            if e_max_mwh[i] > 0:
+                soc[i] += state.p_self_mw[i] * eff * dt_h / e_max_mwh[i] * 100.0
+            soc[i] = min(max(soc[i], SOC_CLAMP_PERCENT[0]), SOC_CLAMP_PERCENT[1])
+            soc[i] -= sd / 24.0 * dt_h * e_max_mwh[i] * 100.0
+        z = zone[i]
+        request = dispatch_request(
+            strategy,
+            soc_percent=soc[i],
+            max_p_mw=p_max_mw[i],
+            min_p_mw=p_min_mw[i],
+            bus_pv_mw=float(sgen_p_mw[sgen_bus == bus[i]].sum()),
+            bus_load_mw=float(load_p_mw[load_bus == bus[i]].sum()),
+            zone_pv_mw=float(sgen_p_mw[sgen_zone == z].sum()),
+            zone_load_mw=float(load_p_mw[load_zone == z].sum()),
+            zone_storage_mw=float(state.net_p_mw[zone == z].sum()),
+            grid_pv_mw=float(sgen_p_mw.sum()),
+            grid_load_mw=float(load_p_mw.sum()),
+            step=step,
+        )
+        state.net_p_mw[i] = request
+        limited = _limit_request(request, soc[i], p_max_mw[i], p_min_mw[i])
+        p_i, q_i = storage_q_of_v(np.array([limited]), sn_mva[i : i + 1], vm_meas_pu[i : i + 1])
+        state.p_self_mw[i] = float(p_i[0])
+        q_written[i] = float(q_i[0])
+    seen = (soc >= SOC_DISCHARGE_LIMIT_PERCENT) & (soc <= SOC_CHARGE_LIMIT_PERCENT)
+    p_seen = np.where(seen, state.p_self_mw, 0.0)
+    q_seen = np.where(seen, -q_written, 0.0)
+    state.net_p_mw[:] = p_seen
+    return p_seen, q_seen, soc.copy(), state.p_self_mw.copy()
+
+
 # --- metrics ----------------------------------------------------------------------------------
 
 
@@ -578,9 +668,13 @@ def build_pide_scenario(config, *, store: Any = None):
     sg_zone, st_zone, ld_zone = zone_of[sg_bus], zone_of[st_bus], zone_of[ld_bus]
     mode = config.qcontrol.mode
     strategy = config.strategy
-    soc = np.full(n_st, 0.0 if config.bes.soc_init is None else 100.0 * config.bes.soc_init)
-    p_self = net.storage.p_mw.to_numpy(float).copy()  # the controller's own p (read at init)
-    st_net_p = net.storage.p_mw.to_numpy(float).copy()  # what net.storage.p_mw holds
+    state = BatteryState(
+        soc_percent=np.full(
+            n_st, 0.0 if config.bes.soc_init is None else 100.0 * config.bes.soc_init
+        ),
+        p_self_mw=net.storage.p_mw.to_numpy(float).copy(),  # the controller's own p (at init)
+        net_p_mw=net.storage.p_mw.to_numpy(float).copy(),  # what net.storage.p_mw holds
+    )
     sgen_p = np.zeros((t_n, n_sg))
     sgen_q = np.zeros((t_n, n_sg))
     sto_p = np.zeros((t_n, n_st))
@@ -608,45 +702,29 @@ def build_pide_scenario(config, *, store: Any = None):
         p_pv, q_pv = pv_setpoints(pv_avail[t], sg_sn[:n_pv], mode, meas_pv)
         sgen_p[t, :n_pv], sgen_q[t, :n_pv] = p_pv, q_pv
         sgen_p[t, n_pv:] = mpv_p[t]
-        # (3) batteries in index order
-        net_sg = np.zeros(n_sg) if t == 0 else sgen_p[t]  # storage_controller.py:761-762
-        for i in range(n_st):
-            if t > 0:
-                eff = EFFICIENCY * (1.0 + rngs["bes"].normal(0.0, PARAM_ERROR_SIGMA))
-                sd = SELF_DISCHARGE_PER_DAY * (1.0 + rngs["bes"].normal(0.0, PARAM_ERROR_SIGMA))
-                if e_max[i] > 0:  # storage_controller.py:875-888: defect D2, D3
-                    soc[i] += p_self[i] * eff * dt_h / e_max[i] * 100.0
-                soc[i] = min(max(soc[i], SOC_CLAMP_PERCENT[0]), SOC_CLAMP_PERCENT[1])
-                soc[i] -= sd / 24.0 * dt_h * e_max[i] * 100.0  # :890-901
-            z = st_zone[i]
-            request = dispatch_request(
-                strategy,
-                soc_percent=soc[i],
-                max_p_mw=st_max[i],
-                min_p_mw=st_min[i],
-                bus_pv_mw=float(net_sg[sg_bus == st_bus[i]].sum()),
-                bus_load_mw=float(load_p[t, ld_bus == st_bus[i]].sum()),
-                zone_pv_mw=float(net_sg[sg_zone == z].sum()),
-                zone_load_mw=float(load_p[t, ld_zone == z].sum()),
-                zone_storage_mw=float(st_net_p[st_zone == z].sum()),
-                grid_pv_mw=float(net_sg.sum()),
-                grid_load_mw=float(load_p[t].sum()),
-                step=t,
-            )
-            st_net_p[i] = (
-                request  # each strategy writes its request (storage_controller.py:1226, 1279)
-            )
-            limited = _limit_request(request, soc[i], st_max[i], st_min[i])
-            meas = vm_prev[st_bus[i]] + vm_rng.normal(0.0, VM_NOISE_SIGMA_PU)
-            p_i, q_i = storage_q_of_v(np.array([limited]), st_sn[i : i + 1], np.array([meas]))
-            p_self[i] = float(p_i[0])
-            p_int[t, i] = p_self[i]
-            soc_out[t, i] = soc[i]
-            # (4) write_to_net: outside the 24-86 % band the grid sees 0 (defect D1)
-            seen = SOC_DISCHARGE_LIMIT_PERCENT <= soc[i] <= SOC_CHARGE_LIMIT_PERCENT
-            sto_p[t, i] = p_self[i] if seen else 0.0
-            sto_q_inj[t, i] = -float(q_i[0]) if seen else 0.0
-        st_net_p[:] = sto_p[t]
+        # (3) batteries in index order, (4) what the grid sees
+        state_vm = vm_prev[st_bus] + vm_rng.normal(0.0, VM_NOISE_SIGMA_PU, n_st)
+        seen_p, seen_q, soc_out[t], p_int[t] = batteries_step(
+            strategy,
+            state,
+            step=t,
+            dt_h=dt_h,
+            e_max_mwh=e_max,
+            p_max_mw=st_max,
+            p_min_mw=st_min,
+            sn_mva=st_sn,
+            bus=st_bus,
+            zone=st_zone,
+            sgen_p_mw=np.zeros(n_sg) if t == 0 else sgen_p[t],  # storage_controller.py:761-762
+            sgen_bus=sg_bus,
+            sgen_zone=sg_zone,
+            load_p_mw=load_p[t],
+            load_bus=ld_bus,
+            load_zone=ld_zone,
+            vm_meas_pu=state_vm,
+            rng=rngs["bes"],
+        )
+        sto_p[t], sto_q_inj[t] = seen_p, seen_q
         # (5) the power flow of this step
         one = Injections(
             load_p[t : t + 1], load_q[t : t + 1], sgen_p[t : t + 1], sto_p[t : t + 1],

@@ -346,3 +346,56 @@ def test_default_conventions_paper_columns_are_the_means():
     assert m["paper_vm_pu"] == m["vm_mean_pu"] and m["paper_ll_percent"] == m["ll_mean_percent"]
     assert m["paper_tl_percent"] == m["tl_mean_percent"] and m["paper_gl_mwh"] == m["gl_mwh"]
     assert math.isnan(m["alpha_pide"])
+
+
+def _step(strategy, state, **kw):
+    args = dict(
+        step=48,  # hour 11 of the episode: no PV-BES-3 discharge
+        dt_h=0.25,
+        e_max_mwh=np.array([0.1, 0.1]),
+        p_max_mw=np.array([0.05, 0.05]),
+        p_min_mw=np.array([-0.05, -0.05]),
+        sn_mva=np.array([0.05, 0.05]),
+        bus=np.array([1, 2]),
+        zone=np.array([0, 0]),
+        sgen_p_mw=np.array([0.02]),
+        sgen_bus=np.array([1]),
+        sgen_zone=np.array([0]),
+        load_p_mw=np.array([0.0]),
+        load_bus=np.array([1]),
+        load_zone=np.array([0]),
+        vm_meas_pu=np.array([1.0, 1.0]),  # dead band: no Q, P as requested
+        rng=np.random.default_rng(0),
+    )
+    args.update(kw)
+    return cv.batteries_step(strategy, state, **args)
+
+
+def test_battery_order_within_a_step():
+    """PV-BES-3: battery 1 sees battery 0's request of this step, battery 0 sees battery 1's
+    power of the step before (storage_controller.py:1282-1336 run in table order)."""
+    state = cv.BatteryState(
+        soc_percent=np.array([50.0, 50.0]),
+        p_self_mw=np.array([0.0, 0.0]),
+        net_p_mw=np.array([0.0, 0.01]),
+    )
+    seen_p, seen_q, soc, p_int = _step("PV-BES-3", state)
+    # battery 0: 0.02 PV + (0 + 0.01) storage = 0.03; battery 1: 0.02 + (0.03 + 0.01) -> cap 0.05
+    assert seen_p == pytest.approx([0.03, 0.05])
+    assert (seen_q == 0).all() and (p_int == seen_p).all()
+    assert (state.net_p_mw == seen_p).all()  # the grid's values, read at the next step
+    # PV-BES-2 ignores the batteries: both take the whole zone surplus (no sharing)
+    state2 = cv.BatteryState(np.array([50.0, 50.0]), np.zeros(2), np.array([0.0, 0.01]))
+    assert _step("PV-BES-2", state2)[0] == pytest.approx([0.02, 0.02])
+
+
+def test_battery_step_soc_update_and_hidden_charging():
+    """SoC moves by the previous power p * eta * dt (eta ~ 0.95); below 24 % the grid sees 0."""
+    state = cv.BatteryState(np.array([10.0, 50.0]), np.array([0.04, 0.0]), np.zeros(2))
+    seen_p, _, soc, p_int = _step("PV-BES-2", state)
+    # 0.04 MW x 0.95 x 0.25 h / 0.1 MWh = 9.5 %-points, minus 0.13 / 24 x 0.25 x 0.1 x 100
+    self_discharge = 0.13 / 24 * 0.25 * 0.1 * 100
+    # eta = 0.95 (1 + N(0, 0.001)): 9.5 %-points +- 0.0095 per sigma; 0.05 is > 5 sigma
+    assert soc[0] == pytest.approx(10.0 + 9.5 - self_discharge, abs=0.05)
+    assert p_int[0] == pytest.approx(0.02) and seen_p[0] == 0.0  # charging, unseen (D1)
+    assert seen_p[1] == pytest.approx(0.02)
