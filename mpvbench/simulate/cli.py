@@ -55,7 +55,9 @@ def summary_table(result) -> str:
     swept = [k for k in result.config.sweep if k in result.scenarios.columns]
     table = result.scenarios[["scenario_id", *swept]].merge(result.metrics, on="scenario_id")
     cols = ["scenario_id", *swept] + [
-        c for c in SUMMARY_COLUMNS if c in table.columns and c not in swept
+        c
+        for c in SUMMARY_COLUMNS
+        if c in table.columns and c not in swept and not table[c].isna().all()
     ]
     with pd.option_context("display.max_columns", None, "display.width", 250):
         return table[cols].to_string(index=False, float_format=lambda x: f"{x:.4g}")
