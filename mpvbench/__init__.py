@@ -11,6 +11,7 @@ __version__ = "0.1.0"
 
 from mpvbench.errors import (  # noqa: E402
     ConfigError,
+    DownloadError,
     IngestError,
     MpvbenchError,
     PowerFlowNotConverged,
@@ -20,16 +21,24 @@ from mpvbench.errors import (  # noqa: E402
 )
 
 
-def open_store(path=None, **kwargs):
-    """Open (or create) a store; see :class:`mpvbench.store.Store`."""
+def open_store(path=None, *, allow_paths=()):
+    """Open a store; see :func:`mpvbench.store.open_store` and :class:`mpvbench.store.Store`.
+
+    Parameters
+    ----------
+    path : str or Path, optional
+        The store folder (default: ``$MPVBENCH_STORE``, else ``./mpvbench-store``).
+    allow_paths : sequence of paths, optional
+        Files or folders outside the store that queries may read.
+    """
     from mpvbench.store import open_store as _open_store
 
-    return _open_store(path, **kwargs)
+    return _open_store(path, allow_paths=allow_paths)
 
 
 def __getattr__(name: str):
     # ``mpvbench.simulate`` pulls in pandapower; import it only on first use.
-    if name in {"simulate", "ingest", "store", "sample"}:
+    if name in {"simulate", "ingest", "store", "sample", "releases"}:
         import importlib
 
         return importlib.import_module(f"mpvbench.{name}")
@@ -43,6 +52,7 @@ __all__ = [
     "IngestError",
     "SchemaError",
     "ConfigError",
+    "DownloadError",
     "StoreError",
     "StoreLockedError",
     "PowerFlowNotConverged",
