@@ -64,6 +64,10 @@ def _study(case: int, conventions: str, case1_steps: int):
 
 
 def run_all(work: Path, *, rerun: bool, workers: int, case1_steps: int) -> dict:
+    import json
+
+    timing_file = work / "timings.json"
+    timings = json.loads(timing_file.read_text()) if timing_file.is_file() else {}
     folders = {}
     for case in (2, 3, 1):
         for conv in CONVENTIONS:
@@ -75,11 +79,21 @@ def run_all(work: Path, *, rerun: bool, workers: int, case1_steps: int) -> dict:
             study = _study(case, conv, case1_steps)
             t0 = time.perf_counter()
             run_study(study, out=out, workers=workers, overwrite=True, progress=False)
+            seconds = time.perf_counter() - t0
+            timings[f"case{case}-{conv}"] = {
+                "seconds": seconds,
+                "scenarios": study.n_scenarios,
+                "steps": study.base.n_steps,
+                "workers": workers,
+            }
+            work.mkdir(parents=True, exist_ok=True)
+            timing_file.write_text(json.dumps(timings, indent=1))
             print(
                 f"case {case} {conv}: {study.n_scenarios} scenarios x {study.base.n_steps} steps "
-                f"in {time.perf_counter() - t0:.0f} s",
+                f"in {seconds:.0f} s",
                 file=sys.stderr,
             )
+    folders["timings"] = timings
     return folders
 
 
@@ -243,6 +257,16 @@ def write_doc(folders, *, case1_steps: int) -> None:
     c1p, c1m = f1["pide"], f1["mpvbench"]
     p3, m3 = f3["pide"], f3["mpvbench"]
     b1p = c1p[c1p["beta"] == 1.0]
+    tm = folders.get("timings", {}).get("case1-pide")
+    if tm:
+        per = tm["seconds"] * tm["workers"] / tm["scenarios"]
+        timing = (
+            f"a whole year run step by step would take about {per / tm['steps'] * 35130 / 60:.0f} "
+            f"minutes per scenario on this shared 2-core machine: {tm['steps']} steps took "
+            f"{per:.0f} s per scenario here"
+        )
+    else:
+        timing = "a whole year run step by step takes tens of minutes per scenario"
     vm_order = ", ".join(f"{k} {v:.4f}" for k, v in p["vmean"].sort_values().items())
     vm_order_m = ", ".join(f"{k} {v:.4f}" for k, v in m["vmean"].sort_values().items())
     doc = f"""# The paper's case studies: paper, published code ("pide") and mpvbench
@@ -255,8 +279,8 @@ results folders the script wrote; the paper's are quoted from `paper/paper.tex` 
 Runs: case 2 and case 3 in full (96 steps, one repetition each - the code averages 100 Monte
 Carlo runs); **case 1 on a reduced sweep** - beta 0, 50, 100 %, gamma1 600/800/1000 W, gamma2
 800 and 2000 Wp (18 of the 60 "pide" or 132 "mpvbench" sweep points) - and, under "pide", on
-**{case1_steps} steps from day 180** instead of the code's 35 130 steps (a whole year run step by
-step would take about a quarter of an hour per scenario on this machine); under "mpvbench" case 1
+**{case1_steps} steps from day 180** instead of the code's 35 130 steps ({timing}); under
+"mpvbench" case 1
 keeps its 100 days from 1 June. Grid `1-LV-rural1--2-sw`, SimBench PV profiles (no store).
 
 ## Summary
