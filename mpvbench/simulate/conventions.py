@@ -446,7 +446,7 @@ def batteries_step(
     power ``p * eta * dt`` (defect D2) and clamped, then self-discharge in %-points of a MWh
     quantity (D3) (``storage_controller.py:761-779, 875-901``); its strategy's request
     (:func:`dispatch_request`) is written to ``net_p_mw`` at once, so battery ``i + 1`` of
-    PV-BES-3 sees it (``:1226, 1279, 1334``), while batteries after ``i`` still hold what the grid
+    PV-BES-3 sees it (``:1226, 1279, 1335``), while batteries after ``i`` still hold what the grid
     saw at the previous step; the request is clipped by the SoC thresholds and power limits and
     goes through Q(V) (:func:`storage_q_of_v`). Finally ``write_to_net`` (``:694-721``): a
     battery outside 24-86 % is written as 0 MW, 0 Mvar (D1), and ``net_p_mw`` becomes what the
