@@ -40,6 +40,9 @@ CASE1_SWEEP = {
     "gamma2_wp": [800.0, 2000.0],
 }
 
+#: the code's own case-1 window (35 130 steps from day 0) at two sweep points (--case1-year)
+CASE1_YEAR_SWEEP = {"beta": [0.0, 1.0], "gamma1_w": [800.0], "gamma2_wp": [2000.0]}
+
 #: the paper's stated figures (paper.tex, Sec. VII)
 PAPER = {
     "case1_ll": "39.5-42 %",
@@ -63,7 +66,9 @@ def _study(case: int, conventions: str, case1_steps: int):
     return study
 
 
-def run_all(work: Path, *, rerun: bool, workers: int, case1_steps: int) -> dict:
+def run_all(
+    work: Path, *, rerun: bool, workers: int, case1_steps: int, case1_year: bool = False
+) -> dict:
     import json
 
     timing_file = work / "timings.json"
@@ -93,6 +98,20 @@ def run_all(work: Path, *, rerun: bool, workers: int, case1_steps: int) -> dict:
                 f"in {seconds:.0f} s",
                 file=sys.stderr,
             )
+    if case1_year:
+        out = work / "case1-pide-year"
+        folders[(1, "pide-year")] = out
+        if not out.is_dir() or rerun:
+            study = dataclasses.replace(case_study(1, conventions="pide"), sweep=CASE1_YEAR_SWEEP)
+            t0 = time.perf_counter()
+            run_study(study, out=out, workers=workers, overwrite=True, progress=False)
+            timings["case1-pide-year"] = {
+                "seconds": time.perf_counter() - t0,
+                "scenarios": study.n_scenarios,
+                "steps": study.base.n_steps,
+                "workers": workers,
+            }
+            timing_file.write_text(json.dumps(timings, indent=1))
     folders["timings"] = timings
     return folders
 
@@ -246,6 +265,29 @@ def case1_section(folders) -> tuple[str, dict]:
                     "LL [%]": _range(sub["paper_ll_percent"]),
                 }
             )
+    year = folders.get((1, "pide-year"))
+    if year is not None and (year / "metrics.parquet").is_file():
+        t = _table(year)
+        facts["pide-year"] = t
+        yrows = [
+            {
+                "beta": f"{r['beta']:g}",
+                "gamma1 [W]": f"{r['gamma1_w']:g}",
+                "gamma2 [Wp]": f"{r['gamma2_wp']:g}",
+                "alpha (MPV)": _fmt(r["alpha"], 2),
+                "alpha as coded": _fmt(r["alpha_pide"], 2),
+                "PV penetration as coded": _fmt(r["pv_penetration_pide"], 2),
+                "VM [pu]": _fmt(r["paper_vm_pu"], 4),
+                "GL [MWh]": _fmt(r["paper_gl_mwh"], 3),
+                "TL [%]": _fmt(r["paper_tl_percent"], 1),
+                "LL [%]": _fmt(r["paper_ll_percent"], 1),
+            }
+            for _, r in t.iterrows()
+        ]
+        out.append(
+            "**pide on the code's own window** (35 130 steps from 1 January, PV-BES-2, SoC "
+            "start 5 %; two sweep points):\n\n" + _md(pd.DataFrame(yrows))
+        )
     return _md(pd.DataFrame(rows)) + "\n\n" + "\n\n".join(out), facts
 
 
@@ -257,6 +299,18 @@ def write_doc(folders, *, case1_steps: int) -> None:
     c1p, c1m = f1["pide"], f1["mpvbench"]
     p3, m3 = f3["pide"], f3["mpvbench"]
     b1p = c1p[c1p["beta"] == 1.0]
+    year = f1.get("pide-year")
+    year_rows = ""
+    if year is not None:
+        year_rows = (
+            f"| LL, case 1, code's whole year (beta 0 / 100 %, gamma1 800 W, gamma2 2000 Wp) | "
+            f"{PAPER['case1_ll']} | {_range(year['paper_ll_percent'])} % | - |\n"
+            f"| TL, case 1, code's whole year | {PAPER['case1_tl']} | "
+            f"{_range(year['paper_tl_percent'])} % | - |\n"
+            f"| alpha / PV penetration, case 1, code's whole year | {PAPER['case1_alpha']} / "
+            f"{PAPER['pv_pen_case1']} | {_range(year['alpha_pide'], 2)} / "
+            f"{_range(year['pv_penetration_pide'], 2)} as coded | - |\n"
+        )
     tm = folders.get("timings", {}).get("case1-pide")
     if tm:
         per = tm["seconds"] * tm["workers"] / tm["scenarios"]
@@ -293,7 +347,7 @@ keeps its 100 days from 1 June. Grid `1-LV-rural1--2-sw`, SimBench PV profiles (
 | alpha, case 1 | {PAPER["case1_alpha"]} | {_range(b1p["alpha_pide"], 2)} as coded at beta = 100 % ({_range(b1p["alpha"], 2)} MPV-only) | {_range(c1m[c1m["beta"] == 1.0]["alpha"], 2)} at beta = 100 % |
 | LL, case 1 | {PAPER["case1_ll"]} | {_range(c1p["paper_ll_percent"])} % (each line's maximum, mean over lines) | {_range(c1m["paper_ll_percent"])} % (mean over steps and lines) |
 | TL, case 1 | {PAPER["case1_tl"]} | {_range(c1p["paper_tl_percent"])} % | {_range(c1m["paper_tl_percent"])} % |
-| voltage band, case 2 | "Each method controls the voltage within the safety range" | bus voltages {p["vmin"]:.3f}-{p["vmax"]:.3f} pu | {m["vmin"]:.3f}-{m["vmax"]:.3f} pu |
+{year_rows}| voltage band, case 2 | "Each method controls the voltage within the safety range" | bus voltages {p["vmin"]:.3f}-{p["vmax"]:.3f} pu | {m["vmin"]:.3f}-{m["vmax"]:.3f} pu |
 | SoC, case 3 | "not feasible to charge above 86 % or discharge below 24 %" | {min(v["soc_min"] for v in p3.values()) * 100:.1f}-{max(v["soc_max"] for v in p3.values()) * 100:.1f} % | {min(v["soc_min"] for v in m3.values()) * 100:.1f}-{max(v["soc_max"] for v in m3.values()) * 100:.1f} % |
 
 ## Case 2: reactive power control modes (paper Fig. 5)
@@ -396,9 +450,18 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--case1-steps", type=int, default=96 * 7, help="steps of the reduced pide case 1"
     )
+    parser.add_argument(
+        "--case1-year",
+        action="store_true",
+        help="also run two case-1 points on the code's whole-year window (slow)",
+    )
     args = parser.parse_args(argv)
     folders = run_all(
-        args.work, rerun=args.rerun, workers=args.workers, case1_steps=args.case1_steps
+        args.work,
+        rerun=args.rerun,
+        workers=args.workers,
+        case1_steps=args.case1_steps,
+        case1_year=args.case1_year or (args.work / "case1-pide-year").is_dir(),
     )
     write_doc(folders, case1_steps=args.case1_steps)
     return 0
