@@ -99,13 +99,20 @@ def run_all(
                 file=sys.stderr,
             )
     if case1_year:
-        out = work / "case1-pide-year"
-        folders[(1, "pide-year")] = out
-        if not out.is_dir() or rerun:
+        from mpvbench.simulate.conventions import pide_start
+
+        for name, day, steps in (("year", 0, None), ("summer", 152, 9600)):
+            out = work / f"case1-pide-{name}"
+            folders[(1, f"pide-{name}")] = out
+            if out.is_dir() and not rerun:
+                continue
             study = dataclasses.replace(case_study(1, conventions="pide"), sweep=CASE1_YEAR_SWEEP)
+            if steps is not None:
+                base = dataclasses.replace(study.base, start=pide_start(day), n_steps=steps)
+                study = dataclasses.replace(study, base=base)
             t0 = time.perf_counter()
             run_study(study, out=out, workers=workers, overwrite=True, progress=False)
-            timings["case1-pide-year"] = {
+            timings[f"case1-pide-{name}"] = {
                 "seconds": time.perf_counter() - t0,
                 "scenarios": study.n_scenarios,
                 "steps": study.base.n_steps,
@@ -265,10 +272,16 @@ def case1_section(folders) -> tuple[str, dict]:
                     "LL [%]": _range(sub["paper_ll_percent"]),
                 }
             )
-    year = folders.get((1, "pide-year"))
-    if year is not None and (year / "metrics.parquet").is_file():
-        t = _table(year)
-        facts["pide-year"] = t
+    titles = {
+        "year": "the code's own window: 35 130 steps from 1 January",
+        "summer": "the paper's 100 days (9600 steps from 1 June, the paper does not say which)",
+    }
+    for name, title in titles.items():
+        folder = folders.get((1, f"pide-{name}"))
+        if folder is None or not (folder / "metrics.parquet").is_file():
+            continue
+        t = _table(folder)
+        facts[f"pide-{name}"] = t
         yrows = [
             {
                 "beta": f"{r['beta']:g}",
@@ -285,8 +298,8 @@ def case1_section(folders) -> tuple[str, dict]:
             for _, r in t.iterrows()
         ]
         out.append(
-            "**pide on the code's own window** (35 130 steps from 1 January, PV-BES-2, SoC "
-            "start 5 %; two sweep points):\n\n" + _md(pd.DataFrame(yrows))
+            f"**pide on {title}** (PV-BES-2, SoC start 5 %, two sweep points):\n\n"
+            + _md(pd.DataFrame(yrows))
         )
     return _md(pd.DataFrame(rows)) + "\n\n" + "\n\n".join(out), facts
 
@@ -299,19 +312,40 @@ def write_doc(folders, *, case1_steps: int) -> None:
     c1p, c1m = f1["pide"], f1["mpvbench"]
     p3, m3 = f3["pide"], f3["mpvbench"]
     b1p = c1p[c1p["beta"] == 1.0]
-    year = f1.get("pide-year")
     year_rows = ""
-    if year is not None:
-        year_rows = (
-            f"| LL, case 1, code's whole year (beta 0 / 100 %, gamma1 800 W, gamma2 2000 Wp) | "
-            f"{PAPER['case1_ll']} | {_range(year['paper_ll_percent'])} % | - |\n"
-            f"| TL, case 1, code's whole year | {PAPER['case1_tl']} | "
-            f"{_range(year['paper_tl_percent'])} % | - |\n"
-            f"| alpha / PV penetration, case 1, code's whole year | {PAPER['case1_alpha']} / "
-            f"{PAPER['pv_pen_case1']} | {_range(year['alpha_pide'], 2)} / "
-            f"{_range(year['pv_penetration_pide'], 2)} as coded | - |\n"
+    for name, label in (("year", "code's whole year"), ("summer", "100 days from 1 June")):
+        t = f1.get(f"pide-{name}")
+        if t is None:
+            continue
+        year_rows += (
+            f"| case 1, {label}, beta 0 / 100 %, gamma1 800 W, gamma2 2000 Wp: LL / TL | "
+            f"{PAPER['case1_ll']} / {PAPER['case1_tl']} | {_range(t['paper_ll_percent'])} % / "
+            f"{_range(t['paper_tl_percent'])} % | - |\n"
+            f"| case 1, {label}: alpha / PV penetration | {PAPER['case1_alpha']} / "
+            f"{PAPER['pv_pen_case1']} | {_range(t['alpha_pide'], 2)} / "
+            f"{_range(t['pv_penetration_pide'], 2)} as coded | - |\n"
         )
-    tm = folders.get("timings", {}).get("case1-pide")
+    long_text = ""
+    if "pide-year" in f1 and "pide-summer" in f1:
+        y, su = f1["pide-year"], f1["pide-summer"]
+        long_text = f"""
+On longer windows (two sweep points, beta 0 and 100 %, gamma1 800 W, gamma2 2000 Wp; tables
+above) the published code's own case-1 setting - the whole year from 1 January - gives TL
+{_range(y["paper_tl_percent"])} % (the paper: 34-38 %), but LL {_range(y["paper_ll_percent"])} %
+(39.5-42 %), alpha {_range(y["alpha_pide"], 2)} (0.53) and a PV penetration of
+{_range(y["pv_penetration_pide"], 2)} (2.81) as the code computes them. 100 days from 1 June - the
+paper's "100 days in summer" - give LL {_range(su["paper_ll_percent"])} %, TL
+{_range(su["paper_tl_percent"])} %, alpha {_range(su["alpha_pide"], 2)} and PV penetration
+{_range(su["pv_penetration_pide"], 2)}. Neither window gives all of the paper's case-1 figures
+together: the paper's PV penetration 2.81 lies between the year's and the summer's, its TL fits
+the year, its alpha the summer. With the published code's own settings its LL comes out
+{y["paper_ll_percent"].min() - 42:.0f}-{y["paper_ll_percent"].max() - 39.5:.0f} points above the paper's; the paper's figures were presumably made with a window or a code
+version that is not the one published. (These are single realisations; the code's 100 Monte
+Carlo runs average the noise before the maxima of VM and LL are taken, which lowers them.)
+"""
+    tm = folders.get("timings", {}).get("case1-pide-year") or folders.get("timings", {}).get(
+        "case1-pide"
+    )
     if tm:
         per = tm["seconds"] * tm["workers"] / tm["scenarios"]
         timing = (
@@ -335,7 +369,9 @@ Carlo runs); **case 1 on a reduced sweep** - beta 0, 50, 100 %, gamma1 600/800/1
 800 and 2000 Wp (18 of the 60 "pide" or 132 "mpvbench" sweep points) - and, under "pide", on
 **{case1_steps} steps from day 180** instead of the code's 35 130 steps ({timing}); under
 "mpvbench" case 1
-keeps its 100 days from 1 June. Grid `1-LV-rural1--2-sw`, SimBench PV profiles (no store).
+keeps its 100 days from 1 June. With `--case1-year` (run for this version) two "pide" case-1
+points also run on the code's whole year and on 100 days from 1 June. Grid `1-LV-rural1--2-sw`,
+SimBench PV profiles (no store).
 
 ## Summary
 
@@ -344,9 +380,9 @@ keeps its 100 days from 1 June. Grid `1-LV-rural1--2-sw`, SimBench PV profiles (
 | alpha, cases 2-3 | {PAPER["case23_alpha"]} | {p["alpha_pide"]:.2f} as coded; {p["alpha"]:.2f} MPV-only | {m["alpha"]:.2f} (MPV-only) |
 | PV penetration, cases 2-3 | {PAPER["pv_pen_case23"]} | {p["pv_pen"]:.2f} as coded | - |
 | PV penetration, case 1 | {PAPER["pv_pen_case1"]} | {_range(c1p["pv_penetration_pide"], 2)} as coded (one summer week, not the code's year) | - |
-| alpha, case 1 | {PAPER["case1_alpha"]} | {_range(b1p["alpha_pide"], 2)} as coded at beta = 100 % ({_range(b1p["alpha"], 2)} MPV-only) | {_range(c1m[c1m["beta"] == 1.0]["alpha"], 2)} at beta = 100 % |
-| LL, case 1 | {PAPER["case1_ll"]} | {_range(c1p["paper_ll_percent"])} % (each line's maximum, mean over lines) | {_range(c1m["paper_ll_percent"])} % (mean over steps and lines) |
-| TL, case 1 | {PAPER["case1_tl"]} | {_range(c1p["paper_tl_percent"])} % | {_range(c1m["paper_tl_percent"])} % |
+| alpha, case 1 (pide: one summer week) | {PAPER["case1_alpha"]} | {_range(b1p["alpha_pide"], 2)} as coded at beta = 100 % ({_range(b1p["alpha"], 2)} MPV-only) | {_range(c1m[c1m["beta"] == 1.0]["alpha"], 2)} at beta = 100 % |
+| LL, case 1 (pide: one summer week; mpvbench: 100 days) | {PAPER["case1_ll"]} | {_range(c1p["paper_ll_percent"])} % (each line's maximum, mean over lines) | {_range(c1m["paper_ll_percent"])} % (mean over steps and lines) |
+| TL, case 1 (pide: one summer week; mpvbench: 100 days) | {PAPER["case1_tl"]} | {_range(c1p["paper_tl_percent"])} % | {_range(c1m["paper_tl_percent"])} % |
 {year_rows}| voltage band, case 2 | "Each method controls the voltage within the safety range" | bus voltages {p["vmin"]:.3f}-{p["vmax"]:.3f} pu | {m["vmin"]:.3f}-{m["vmax"]:.3f} pu |
 | SoC, case 3 | "not feasible to charge above 86 % or discharge below 24 %" | {min(v["soc_min"] for v in p3.values()) * 100:.1f}-{max(v["soc_max"] for v in p3.values()) * 100:.1f} % | {min(v["soc_min"] for v in m3.values()) * 100:.1f}-{max(v["soc_max"] for v in m3.values()) * 100:.1f} % |
 
@@ -415,7 +451,7 @@ alpha counts the 13 PV systems' columns too, each scaled to 0.95 gamma2 and uncl
 with gamma2 (not with gamma1): {_range(b1p["alpha_pide"], 2)} at beta = 100 % over this sweep,
 which brackets the paper's 0.53; the physical MPV share at beta = 100 % is
 {_range(b1p["alpha"], 2)} ("pide") and {_range(c1m[c1m["beta"] == 1.0]["alpha"], 2)} ("mpvbench").
-
+{long_text}
 ## Remaining differences and their causes
 
 1. **alpha.** The paper's 0.53 and 0.75 are the code's `mpv_penetration_rate`, which is not the
@@ -453,7 +489,8 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--case1-year",
         action="store_true",
-        help="also run two case-1 points on the code's whole-year window (slow)",
+        help="also run two case-1 points on the code's whole-year window and on 100 summer "
+        "days (slow: minutes per point)",
     )
     args = parser.parse_args(argv)
     folders = run_all(
