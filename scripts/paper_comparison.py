@@ -348,10 +348,13 @@ Carlo runs average the noise before the maxima of VM and LL are taken, which low
     )
     if tm:
         per = tm["seconds"] * tm["workers"] / tm["scenarios"]
+        minutes = per / tm["steps"] * 35130 / 60
         timing = (
-            f"a whole year run step by step would take about {per / tm['steps'] * 35130 / 60:.0f} "
-            f"minutes per scenario on this shared 2-core machine: {tm['steps']} steps took "
-            f"{per:.0f} s per scenario here"
+            f"a whole year run step by step takes about {minutes:.0f} minutes per scenario on this "
+            f"shared 2-core machine ({tm['steps']} steps took {per:.0f} s per scenario here), so "
+            f"this 18-point sweep would take about {18 * minutes / 60 / tm['workers']:.1f} hours "
+            f"and the code's 60 points about {60 * minutes / 60 / tm['workers']:.0f} hours with "
+            f"{tm['workers']} workers"
         )
     else:
         timing = "a whole year run step by step takes tens of minutes per scenario"
@@ -460,8 +463,9 @@ which brackets the paper's 0.53; the physical MPV share at beta = 100 % is
    ("pide", MPVs on every load element with a 0.95 gamma2 peak).
 2. **The case-1 setup.** The paper says 100 summer days with PV-BES-3; the published notebook
    runs 35 130 steps from 1 January with PV-BES-2 and SoC 5 % and sweeps beta in steps of 25 %.
-   "pide" follows the code; this document shortens its window (see above), so its TL is not the
-   paper's.
+   "pide" follows the code; this document shortens its window for the sweep (see above) and runs
+   two points on the code's whole year and on 100 days from 1 June: none of these windows gives
+   all of the paper's case-1 figures.
 3. **Monte Carlo.** The code averages 100 runs step by step before computing VM and LL (a
    maximum of an average); these runs are single repetitions, so maxima here carry one
    realisation's noise.
