@@ -835,6 +835,11 @@ class ChunkBuilder:
         self._extra_pos: list[int] = []
         self._extra_reason: list[str] = []
         self._extra_system: list[Any] = []
+        self.rows_skipped = 0
+
+    def skip_lines(self, pos: Sequence[int] | np.ndarray) -> None:
+        """Count lines that the reader recognises as not-data by a documented rule (skipped)."""
+        self.rows_skipped += len(pos)
 
     def reject_lines(self, pos: Sequence[int] | np.ndarray, reasons: Sequence[str]) -> None:
         """Reject lines that never reached field parsing (wrong field count, bad JSON...)."""
@@ -880,7 +885,12 @@ class ChunkBuilder:
             [reasons[i] for i in order],
             [systems[i] for i in order],
         )
-        return Chunk(readings=readings, rejects=rejects, rows_read=len(readings) + len(rejects))
+        return Chunk(
+            readings=readings,
+            rejects=rejects,
+            rows_read=len(readings) + len(rejects) + self.rows_skipped,
+            rows_skipped=self.rows_skipped,
+        )
 
 
 def localize_rows(

@@ -7,13 +7,18 @@ A line is ``<topic> <json>`` (``mosquitto_sub -v`` style) or the bare JSON::
 
 ``ENERGY.Power`` [W] -> ``p_w``; ``ENERGY.Total`` [kWh] -> ``e_wh = 1000 * Total``. ``Time`` is the
 device's local time (ISO-8601, usually without offset) -> localised with the system's zone. The
-device id is the topic between ``tele/`` and ``/SENSOR`` (``plug-1`` above). Lines of other topics
-(``STATE``, ``LWT``, ``RESULT`` ...) are rows too: they are rejected as "not a SENSOR message", so
-that every line of the file is accounted for.
+device id is the topic between ``tele/`` and ``/SENSOR`` (``plug-1`` above).
+
+Skipped rows (counted in ``Chunk.rows_skipped``, not quarantined): lines whose topic is a Tasmota
+status or command topic that never carries energy readings: last level ``STATE``, ``LWT``,
+``INFO1``/``INFO2``/``INFO3``, ``RESULT``, ``UPTIME``, ``POWER``/``POWER<n>``, ``LOGGING``, or
+any topic under the ``cmnd/`` prefix (see :data:`SKIPPED_TOPICS`). Other lines that are not a
+SENSOR message are rejects ("not a SENSOR message").
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -34,7 +39,25 @@ from mpvbench.ingest.readers._common import (
     to_float,
 )
 
-__all__ = ["read_tasmota", "VARIABLE_MAP"]
+__all__ = ["read_tasmota", "VARIABLE_MAP", "SKIPPED_TOPICS"]
+
+#: Last topic levels of Tasmota messages that never carry readings (skipped rows).
+SKIPPED_TOPICS = frozenset(
+    {"STATE", "LWT", "INFO1", "INFO2", "INFO3", "RESULT", "UPTIME", "LOGGING"}
+)
+_POWER_TOPIC = re.compile(r"^POWER\d*$")
+
+
+def is_skipped_topic(topic: str) -> bool:
+    """True for a status/command topic that never carries readings (see the module docstring)."""
+    levels = [p for p in topic.split("/") if p]
+    if not levels:
+        return False
+    if "cmnd" in (lv.lower() for lv in levels[:-1]):
+        return True
+    last = levels[-1].upper()
+    return last in SKIPPED_TOPICS or bool(_POWER_TOPIC.match(last))
+
 
 #: Tasmota field -> (mpvbench column, factor to our unit).
 VARIABLE_MAP = {"ENERGY.Power": ("p_w", 1.0), "ENERGY.Total": ("e_wh", 1000.0)}  # kWh -> Wh
@@ -55,8 +78,11 @@ def _device_of(topic: str) -> str | None:
     return "/".join(parts) or None
 
 
-def _split_topics(block: LineBlock) -> tuple[list[int], list[str | None], list[int], list[str]]:
-    """Positions of JSON payload lines with their topic's device, and non-SENSOR lines."""
+def _split_topics(
+    block: LineBlock,
+) -> tuple[list[int], list[str | None], list[int], list[str], list[int]]:
+    """Positions of JSON payload lines with their topic's device, non-SENSOR lines, skipped lines."""
+    skipped: list[int] = []
     json_pos: list[int] = []
     devices: list[str | None] = []
     other_pos: list[int] = []
@@ -74,10 +100,12 @@ def _split_topics(block: LineBlock) -> tuple[list[int], list[str | None], list[i
         if t.rstrip("/").upper().endswith("/SENSOR") and payload.strip()[:1] == b"{":
             json_pos.append(i)
             devices.append(_device_of(t))
+        elif is_skipped_topic(t):
+            skipped.append(i)
         else:
             other_pos.append(i)
             other_reason.append(f"not a SENSOR message (topic '{t[:60]}')")
-    return json_pos, devices, other_pos, other_reason
+    return json_pos, devices, other_pos, other_reason, skipped
 
 
 def _payload_block(block: LineBlock, pos: list[int]) -> LineBlock:
@@ -106,12 +134,13 @@ def read_tasmota(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     path = Path(path)
     first = True  # first chunk with parsed rows (see map_devices)
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows):
-        json_pos, devices, other_pos, other_reason = _split_topics(block)
+        json_pos, devices, other_pos, other_reason, skipped = _split_topics(block)
         payload = _payload_block(block, json_pos)
         table, good, bad, reasons = read_json_block(payload, _SCHEMA)
         json_pos_arr = np.asarray(json_pos, dtype=np.int64)
         b = ChunkBuilder(block, json_pos_arr[good], ctx.system_id)
         b.reject_lines(other_pos, other_reason)
+        b.skip_lines(skipped)
         b.reject_lines(json_pos_arr[bad], reasons)
         n = len(good)
         if n == 0:
