@@ -13,6 +13,7 @@
     files = ["balcony-1/*.jsonl*"]    # glob patterns relative to the folder of systems.toml
     device_ids = ["shellyplus1pm-a8032ab12345"]
     invert_power = false
+    channel = 0                       # optional: channel of a multi-channel device (or phase "a")
     tilt_deg = 35.0
     azimuth_deg = 180.0               # pvlib convention: 180 = south, 90 = east
     module_count = 2
@@ -64,6 +65,8 @@ SYSTEM_KEYS: dict[str, tuple[type, ...]] = {
     "files": (list,),
     "device_ids": (list,),
     "invert_power": (bool,),
+    "channel": (int, str),
+    "channels": (list,),
     "unit": (str,),
     "tilt_deg": _NUM,
     "azimuth_deg": _NUM,
@@ -205,6 +208,7 @@ def parse_systems_toml(
                 f"{where}: [{name}] key 'format' = {system['format']!r} is not one of "
                 f"{', '.join(FORMATS)}"
             )
+        _check_channels(system, where, name)
         if "unit" in system and system["unit"] not in _UNITS:
             raise ConfigError(f"{where}: [{name}] key 'unit' must be 'W' or 'kW'")
         if "csv" in system:
@@ -233,6 +237,27 @@ def parse_systems_toml(
                 )
             cfg.device_map[norm] = system_id
     return cfg
+
+
+_PHASES = ("a", "b", "c")
+
+
+def _check_channels(entry: dict[str, Any], where: str, name: str) -> None:
+    """``channel`` = a 0-based channel number or a phase "a"/"b"/"c"; ``channels`` = a list."""
+    if "channel" in entry and "channels" in entry:
+        raise ConfigError(f"{where}: [{name}] set either 'channel' or 'channels', not both")
+    values = entry.get("channels", [entry["channel"]] if "channel" in entry else [])
+    if "channels" in entry and not values:
+        raise ConfigError(f"{where}: [{name}] key 'channels' must list at least one channel")
+    for v in values:
+        ok = (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 64) or (
+            isinstance(v, str) and v.lower() in _PHASES
+        )
+        if not ok:
+            raise ConfigError(
+                f"{where}: [{name}] channel {v!r} must be a channel number 0..63 or a phase "
+                "'a', 'b' or 'c'"
+            )
 
 
 def _check_ranges(entry: dict[str, Any], where: str, name: str) -> None:

@@ -48,6 +48,8 @@ __all__ = [
     "struct_field",
     "ChunkBuilder",
     "localize_rows",
+    "epoch_to_utc",
+    "EPOCH_UNITS",
 ]
 
 GZIP_MAGIC = b"\x1f\x8b"
@@ -322,6 +324,37 @@ def to_float(
     return value, bad, reasons
 
 
+#: Unix epoch stamps: the unit is told by the magnitude of the number [s]: below 1e11 seconds
+#: (up to year 5138), below 1e14 milliseconds (Node-RED, JavaScript ``Date.now()``), below 1e17
+#: microseconds; larger values are rejected.
+EPOCH_UNITS = ((1e11, 1e9, "s"), (1e14, 1e6, "ms"), (1e17, 1e3, "us"))
+
+
+def epoch_to_utc(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unix epoch numbers in s, ms or us (told by magnitude, :data:`EPOCH_UNITS`) to UTC.
+
+    Returns
+    -------
+    ts : numpy.ndarray
+        datetime64[ns] (UTC, naive form), NaT where bad.
+    bad : numpy.ndarray
+        Mask of values that are not finite or too large for any of the units.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    mag = np.abs(v)
+    factor = np.zeros(len(v), dtype=np.int64)
+    for limit, f, _unit in reversed(EPOCH_UNITS):
+        factor[mag < limit] = int(f)
+    ok = np.isfinite(v) & (factor > 0)
+    vv = np.where(ok, v, 0.0)
+    whole = np.floor(vv)
+    # integer part exactly, fraction rounded to the nanosecond (float64 cannot hold ns epochs)
+    ns = whole.astype(np.int64) * factor + np.round((vv - whole) * factor).astype(np.int64)
+    out = ns.view("datetime64[ns]").copy()
+    out[~ok] = np.datetime64("NaT")
+    return out, ~ok
+
+
 _OFFSET_RE = r"(?:[zZ]|[+-]\d\d(?::?\d\d)?)$"
 _EPOCH_RE = r"^[+-]?\d+(?:\.\d*)?(?:[eE][+-]?\d+)?$"
 
@@ -350,11 +383,9 @@ def _fast_times(
         ep_arr = _try_cast(values, pa.float64())
         if ep_arr is not None:
             ep = np.asarray(ep_arr.to_numpy(zero_copy_only=False), dtype=np.float64)
-            okv = np.isfinite(ep) & (np.abs(ep) < 1e11)
-            if (okv | null).all():
-                ns = np.where(okv, np.round(np.where(okv, ep, 0) * 1e9), 0).astype(np.int64)
-                vals = ns.view("datetime64[ns]").copy()
-                vals[~okv] = np.datetime64("NaT")
+            vals, bad_ep = epoch_to_utc(np.where(null, 0.0, ep))
+            if not (bad_ep & ~null).any():
+                vals[null] = np.datetime64("NaT")
                 aware = pd.Series(vals, index=index).dt.tz_localize("UTC")
                 return aware, naive, null.copy(), reasons
         for typ in (pa.timestamp("ns", "UTC"), pa.timestamp("ns")):
@@ -400,9 +431,8 @@ def parse_time_strings(
             values = pd.Series(values.to_numpy(zero_copy_only=False))
     if values.dtype.kind in "fiu":
         v = values.to_numpy(dtype=np.float64)
-        ok = np.isfinite(v)
-        aware[ok] = pd.to_datetime(v[ok], unit="s", utc=True)
-        bad = ~ok
+        vals, bad = epoch_to_utc(v)
+        aware = pd.Series(vals, index=index).dt.tz_localize("UTC")
         reasons = [None if not b else f"field '{field}': empty or not a time" for b in bad]
         return aware, naive, bad, reasons
     s = values.astype("string").str.strip().reset_index(drop=True)
@@ -424,8 +454,7 @@ def parse_time_strings(
         nv = np.full(n, np.datetime64("NaT"), dtype="datetime64[ns]")
         if is_epoch.any():
             ep = pd.to_numeric(filled[is_epoch], errors="coerce").to_numpy(dtype=np.float64)
-            ep = np.where(np.abs(ep) < 1e11, ep, np.nan)  # seconds only; larger is out of range
-            aw[is_epoch] = pd.to_datetime(ep, unit="s").to_numpy(dtype="datetime64[ns]")
+            aw[is_epoch] = epoch_to_utc(ep)[0]
         if has_offset.any():
             parsed = pd.to_datetime(filled[has_offset], format="ISO8601", errors="coerce", utc=True)
             aw[has_offset] = (

@@ -1,42 +1,48 @@
 """Reader of Tasmota energy telemetry: ``tele/<topic>/SENSOR`` MQTT messages, one per line.
 
-A line is ``<topic> <json>`` (``mosquitto_sub -v`` style) or the bare JSON::
+A line is ``<topic> <json>`` (``mosquitto_sub -v`` style), the bare JSON, or a line of a Tasmota
+console / web-log capture (``HH:MM:SS.mmm MQT: <topic> = <json>``)::
 
     tele/plug-1/SENSOR {"Time": "2024-05-01T12:00:00", "ENERGY": {"TotalStartTime": "...",
         "Total": 12.345, "Yesterday": 1.2, "Today": 0.8, "Power": 312, "Voltage": 231, "Current": 1.35}}
+    12:00:00.123 MQT: tele/plug-1/SENSOR = {"Time": "2024-05-01T12:00:00", "ENERGY": {...}}
 
-``ENERGY.Power`` [W] -> ``p_w``; ``ENERGY.Total`` [kWh] -> ``e_wh = 1000 * Total``. ``Time`` is the
-device's local time (ISO-8601, usually without offset) -> localised with the system's zone. The
-device id is the topic between ``tele/`` and ``/SENSOR`` (``plug-1`` above).
+``ENERGY.Power`` [W] -> ``p_w``; ``ENERGY.Total`` [kWh] -> ``e_wh = 1000 * Total`` (with
+``invert_power``, ``ENERGY.ExportActive`` [kWh] when the meter reports it). Multi-channel devices
+report arrays (``"Power": [a, b]``): the system's ``channel`` (0-based position) or ``channels``
+(summed) choose; a ``Status 10`` reply (``{"StatusSNS": {...}}``) is read like a SENSOR message.
+``Time`` is the device's local time (ISO-8601, usually without offset) -> localised with the
+system's zone. The device id is the topic between ``tele/`` and ``/SENSOR`` (``plug-1`` above).
 
 Skipped rows (counted in ``Chunk.rows_skipped``, not quarantined): lines whose topic is a Tasmota
 status or command topic that never carries energy readings: last level ``STATE``, ``LWT``,
 ``INFO1``/``INFO2``/``INFO3``, ``RESULT``, ``UPTIME``, ``POWER``/``POWER<n>``, ``LOGGING``, or
 any topic under the ``cmnd/`` prefix (see :data:`SKIPPED_TOPICS`). Other lines that are not a
-SENSOR message are rejects ("not a SENSOR message").
+SENSOR message are rejects ("not a SENSOR message"). Also skipped: a SENSOR message without an
+``ENERGY`` object (other sensors of the device), and console lines that are not an ``MQT:``/``RSL:``
+SENSOR or STATUS message (commands, Wi-Fi, HTTP log lines).
 """
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
-import numpy as np
-import pandas as pd
-import pyarrow as pa
-import pyarrow.compute as pc
-
+from mpvbench.errors import ConfigError
 from mpvbench.ingest._types import Chunk, ReadContext
-from mpvbench.ingest.readers._common import (
-    ChunkBuilder,
-    LineBlock,
-    iter_line_blocks,
-    localize_rows,
-    map_devices,
-    parse_time_strings,
-    read_json_block,
-    to_float,
+from mpvbench.ingest.readers._common import iter_line_blocks
+from mpvbench.ingest.readers._records import (
+    SKIP,
+    DeviceResolver,
+    Record,
+    as_number,
+    channels_of,
+    loads,
+    raw_json_number,
+    records_chunk,
 )
 
 __all__ = ["read_tasmota", "VARIABLE_MAP", "SKIPPED_TOPICS"]
@@ -62,109 +68,156 @@ def is_skipped_topic(topic: str) -> bool:
 #: Tasmota field -> (mpvbench column, factor to our unit).
 VARIABLE_MAP = {"ENERGY.Power": ("p_w", 1.0), "ENERGY.Total": ("e_wh", 1000.0)}  # kWh -> Wh
 
-_SCHEMA = pa.schema(
-    [
-        ("Time", pa.string()),
-        ("ENERGY", pa.struct([("Power", pa.float64()), ("Total", pa.float64())])),
-    ]
-)
-
-
 def _device_of(topic: str) -> str | None:
+    """Device id of a topic: its levels without the prefix (tele/stat) and the message name."""
     parts = [p for p in topic.split("/") if p]
-    if parts and parts[-1].upper() == "SENSOR":
+    if parts and parts[-1].upper() in _DATA_LEVELS:
         parts = parts[:-1]
-    parts = [p for p in parts if p.lower() != "tele"]
+    parts = [p for p in parts if p.lower() not in ("tele", "stat")]
     return "/".join(parts) or None
 
 
-def _split_topics(
-    block: LineBlock,
-) -> tuple[list[int], list[str | None], list[int], list[str], list[int]]:
-    """Positions of JSON payload lines with their topic's device, non-SENSOR lines, skipped lines."""
-    skipped: list[int] = []
-    json_pos: list[int] = []
-    devices: list[str | None] = []
-    other_pos: list[int] = []
-    other_reason: list[str] = []
-    data = block.data
-    for i in range(len(block)):
-        s, e = int(block.starts[i]), int(block.ends[i])
-        line = data[s:e].lstrip()
-        if line[:1] == b"{":
-            json_pos.append(i)
-            devices.append(None)
-            continue
-        topic, _, payload = line.partition(b" ")
-        t = topic.decode("utf-8", errors="replace")
-        if t.rstrip("/").upper().endswith("/SENSOR") and payload.strip()[:1] == b"{":
-            json_pos.append(i)
-            devices.append(_device_of(t))
-        elif is_skipped_topic(t):
-            skipped.append(i)
+_CONSOLE = re.compile(
+    rb"^(?:\d{4}-\d\d-\d\d[ T])?\d\d:\d\d:\d\d(?:\.\d+)?\s+([A-Z]{3}):\s*(.*)$", re.DOTALL
+)
+_DATA_LEVELS = ("SENSOR", "STATUS8", "STATUS10")
+_PHASE_INDEX = {"a": 0, "b": 1, "c": 2}
+
+
+def _is_data_topic(topic: str) -> bool:
+    levels = [p for p in topic.split("/") if p]
+    return bool(levels) and levels[-1].upper() in _DATA_LEVELS
+
+
+def _split_line(line: bytes) -> tuple[str | None, bytes] | object | str:
+    """``(topic or None, json payload)``, SKIP, or a reject reason."""
+    if line[:1] == b"{":
+        return None, line
+    m = _CONSOLE.match(line)
+    if m:  # console / web-log capture: "12:00:00.123 MQT: tele/p/SENSOR = {...}"
+        tag, rest = m.group(1), m.group(2)
+        topic, sep, payload = rest.partition(b" = ")
+        t = topic.decode("utf-8", errors="replace").strip()
+        if tag in (b"MQT", b"RSL") and sep and _is_data_topic(t):
+            return t, payload.strip()
+        return SKIP
+    head, _, payload = line.partition(b" ")
+    t = head.decode("utf-8", errors="replace")
+    payload = payload.strip()
+    if _is_data_topic(t) and payload[:1] == b"{":
+        return t, payload
+    if is_skipped_topic(t):
+        return SKIP
+    return f"not a SENSOR message (topic '{t[:60]}')"
+
+
+def _pick(values: Any, channels: tuple | None, field: str, sid: str | None) -> float:
+    """One value, or the sum of the system's channels of an array value."""
+    if not isinstance(values, list):
+        if channels is not None and any(_index(c) != 0 for c in channels):
+            raise ValueError(f"field '{field}': one value, but channels {list(channels)} are set")
+        return as_number(values)
+    if channels is None:
+        if len(values) == 1:
+            return as_number(values[0])
+        raise ConfigError(
+            f"systems.toml [systems.{sid or '?'}]: the device reports {len(values)} channels "
+            f"(field '{field}' = {values!r}); set 'channel' or 'channels' for this system"
+        )
+    total = 0.0
+    for ch in channels:
+        k = _index(ch)
+        if k >= len(values):
+            raise ValueError(f"field '{field}': no channel {ch!r} in {values!r}")
+        total += as_number(values[k])
+    return total
+
+
+def _index(ch: Any) -> int:
+    return _PHASE_INDEX[ch.lower()] if isinstance(ch, str) else int(ch)
+
+
+def _parse_tasmota_line(line: bytes, resolve: DeviceResolver) -> Record | str | object:
+    split = _split_line(line)
+    if not isinstance(split, tuple):
+        return split
+    topic, payload = split
+    obj, why = loads(payload)
+    if obj is None:
+        return why or "invalid JSON"
+    if not isinstance(obj, dict):
+        return "invalid JSON: not an object"
+    if isinstance(obj.get("StatusSNS"), dict):
+        obj = obj["StatusSNS"]
+    energy = obj.get("ENERGY")
+    if energy is None:
+        return SKIP  # a SENSOR message of other sensors (no energy meter data)
+    sid, reason = resolve(_device_of(topic) if topic else None)
+    if sid is None:
+        return Record(None, math.nan, reason=reason)
+    if not isinstance(energy, dict):
+        return Record(sid, math.nan, reason="field 'ENERGY': not an object")
+    entry = resolve.entry(sid)
+    channels = channels_of(entry)
+    rec = Record(sid, math.nan, ts_field="Time")
+    try:
+        rec.p_w = _pick(energy.get("Power"), channels, "ENERGY.Power", sid)
+    except ValueError as exc:
+        rec.reason = _value_reason(exc, "ENERGY.Power", energy.get("Power"))
+        return rec
+    if math.isnan(rec.p_w):
+        rec.reason = "field 'ENERGY.Power': empty or missing"
+        return rec
+    key = "ExportActive" if entry.get("invert_power") and "ExportActive" in energy else "Total"
+    total = energy.get(key)
+    try:
+        if isinstance(total, list) or channels is None or not isinstance(energy.get("Power"), list):
+            rec.e_wh = _pick(total, channels, f"ENERGY.{key}", sid) * 1000.0
+        elif len(channels) == len(energy["Power"]):  # one counter for all channels, all read
+            rec.e_wh = as_number(total) * 1000.0
+    except ValueError as exc:
+        rec.reason = _value_reason(exc, f"ENERGY.{key}", total)
+        return rec
+    stamp = obj.get("Time")
+    if isinstance(stamp, str):
+        rec.ts_text = stamp
+    elif stamp is not None:
+        try:
+            rec.ts_num = as_number(stamp)
+        except ValueError:
+            rec.reason = f"field 'Time': {str(stamp)[:40]!r} is not a time"
         else:
-            other_pos.append(i)
-            other_reason.append(f"not a SENSOR message (topic '{t[:60]}')")
-    return json_pos, devices, other_pos, other_reason, skipped
+            rec.raw_ts = raw_json_number(payload, "Time")
+    return rec
 
 
-def _payload_block(block: LineBlock, pos: list[int]) -> LineBlock:
-    """The JSON payloads of the lines ``pos`` (topic prefix removed)."""
-    parts = []
-    for i in pos:
-        line = block.data[block.starts[i] : block.ends[i]]
-        brace = line.find(b"{")
-        parts.append(line[brace:])
-    lengths = np.array([len(p) for p in parts], dtype=np.int64)
-    starts = (
-        np.concatenate([[0], np.cumsum(lengths + 1)[:-1]]).astype(np.int64) if parts else lengths
-    )
-    data = b"\n".join(parts) + (b"\n" if parts else b"")
-    return LineBlock(data, block.line_no[np.asarray(pos, dtype=np.int64)], starts, starts + lengths)
+def _value_reason(exc: ValueError, field: str, value: Any) -> str:
+    msg = str(exc.args[0]) if exc.args else ""
+    if msg.startswith("field "):
+        return msg
+    return f"field '{field}': '{value}' is not a number"
 
 
 def read_tasmota(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
-    """Read a Tasmota ``tele/<topic>/SENSOR`` log (plain or gzip).
+    """Read a Tasmota SENSOR log: MQTT capture, bare JSON lines or console capture (plain or gzip).
 
     Yields
     ------
     Chunk
-        One row per non-blank line: a reading or a reject (including non-SENSOR messages).
+        One row per non-blank line: a reading, a reject, or a skipped row (see the module
+        docstring for the skip rules).
+
+    Raises
+    ------
+    ConfigError
+        When a multi-channel device's arrays meet a system without ``channel``/``channels``.
     """
     path = Path(path)
-    first = True  # first chunk with parsed rows (see map_devices)
+    resolve = DeviceResolver(ctx, path)
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows):
-        json_pos, devices, other_pos, other_reason, skipped = _split_topics(block)
-        payload = _payload_block(block, json_pos)
-        table, good, bad, reasons = read_json_block(payload, _SCHEMA)
-        json_pos_arr = np.asarray(json_pos, dtype=np.int64)
-        b = ChunkBuilder(block, json_pos_arr[good], ctx.system_id)
-        b.reject_lines(other_pos, other_reason)
-        b.skip_lines(skipped)
-        b.reject_lines(json_pos_arr[bad], reasons)
-        n = len(good)
-        if n == 0:
-            yield b.build(ts=pd.Series([], dtype="datetime64[ns, UTC]"), p_w=np.array([]))
-            continue
-        dev = pd.Series([devices[i] for i in good], dtype=object)
-        sid, sbad, sreasons = map_devices(dev, ctx, path, n=n, first=first)
-        b.system_id = sid
-        first = False
-        b.fail(sbad, sreasons)
-        energy = table.column("ENERGY").combine_chunks()
-        p_w, pbad, preasons = to_float(pc.struct_field(energy, "Power"), "ENERGY.Power")
-        b.fail(pbad, preasons)
-        total, ebad, ereasons = to_float(
-            pc.struct_field(energy, "Total"), "ENERGY.Total", required=False
-        )
-        b.fail(ebad, ereasons)
-        aware, naive, tbad, treasons = parse_time_strings(
-            table.column("Time").combine_chunks(), "Time"
-        )
-        b.fail(tbad, treasons)
-        naive = naive.where(~pd.Series(b.bad))
-        ts, lbad, lreasons = localize_rows(
-            aware, naive, sid, ctx, path, order=block.line_no[b.rows], what="Tasmota local 'Time'"
-        )
-        b.fail(lbad, lreasons)
-        yield b.build(ts=ts, p_w=p_w, e_wh=total * 1000.0)
+        results = [
+            _parse_tasmota_line(block.data[block.starts[i] : block.ends[i]].strip(), resolve)
+            for i in range(len(block))
+        ]
+        resolve.end_block()
+        yield records_chunk(block, results, ctx, path, what="Tasmota local 'Time'")
