@@ -1,3 +1,4 @@
+# ruff: noqa: UP031 (the fixtures are JSON templates: %-formatting keeps their braces readable)
 """Shelly Gen1 and Gen2 readers."""
 
 from __future__ import annotations

@@ -90,7 +90,11 @@ DUAL = (
 
 @pytest.mark.parametrize(
     "entry, p_w, e_wh",
-    [({"channel": 1}, 412.0, 2910.0), ({"channels": [0, 1]}, 424.0, 3010.0), ({"channel": 0}, 12.0, 100.0)],
+    [
+        ({"channel": 1}, 412.0, 2910.0),
+        ({"channels": [0, 1]}, 424.0, 3010.0),
+        ({"channel": 0}, 12.0, 100.0),
+    ],
 )
 def test_tasmota_energy_arrays_by_channel(tmp_path, entry, p_w, e_wh):
     p = tmp_path / "dual.log"

@@ -270,8 +270,14 @@ def _channel_parts(view: dict, channels: tuple | None) -> list[tuple[str, str, s
             ph = ch.lower()
             pk, (ec, ek), (rc, rk) = GEN2_COMPONENTS["em-phase"]
             parts.append(
-                ("em:0", pk.format(p=ph), ec.format(n=0), ek.format(p=ph), rc.format(n=0),
-                 rk.format(p=ph))
+                (
+                    "em:0",
+                    pk.format(p=ph),
+                    ec.format(n=0),
+                    ek.format(p=ph),
+                    rc.format(n=0),
+                    rk.format(p=ph),
+                )
             )
             continue
         found = None
@@ -287,7 +293,9 @@ def _channel_parts(view: dict, channels: tuple | None) -> list[tuple[str, str, s
     return parts
 
 
-def _gen2_components(obj: dict, topic: str | None) -> tuple[str, Any, Any, dict, Any] | str | object:
+def _gen2_components(
+    obj: dict, topic: str | None
+) -> tuple[str, Any, Any, dict, Any] | str | object:
     """Classify one parsed line: ``(kind, device, ts, components, ts_field)``, a reason, or SKIP.
 
     kind is "overlay" (NotifyStatus) or "full" (everything else).
@@ -386,7 +394,9 @@ def _parse_gen2_line(
             p_w += p
             e_wh += as_number(_get(view.get(rc if invert else ec), rk if invert else ek))
     except ValueError as exc:
-        return Record(sid, math.nan, reason=f"field '{comp}': {str(exc.args[0])[:40]!r} is not a number")
+        return Record(
+            sid, math.nan, reason=f"field '{comp}': {str(exc.args[0])[:40]!r} is not a number"
+        )
     comp0 = parts[0][0]
     temp = _get(view.get(comp0), "temperature.tC")
     if temp is None and comp0.startswith("em"):

@@ -68,6 +68,7 @@ def is_skipped_topic(topic: str) -> bool:
 #: Tasmota field -> (mpvbench column, factor to our unit).
 VARIABLE_MAP = {"ENERGY.Power": ("p_w", 1.0), "ENERGY.Total": ("e_wh", 1000.0)}  # kWh -> Wh
 
+
 def _device_of(topic: str) -> str | None:
     """Device id of a topic: its levels without the prefix (tele/stat) and the message name."""
     parts = [p for p in topic.split("/") if p]
