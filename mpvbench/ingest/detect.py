@@ -14,7 +14,14 @@ from pathlib import Path
 
 from mpvbench.ingest.readers._common import read_head
 
-__all__ = ["detect_format", "FORMATS", "METADATA_FORMATS", "SNIFF_BYTES"]
+__all__ = [
+    "detect_format",
+    "resolve_format",
+    "head_devices",
+    "FORMATS",
+    "METADATA_FORMATS",
+    "SNIFF_BYTES",
+]
 
 #: Data formats with a reader (see mpvbench.ingest.readers.READERS).
 FORMATS = (
@@ -26,6 +33,7 @@ FORMATS = (
     "tasmota",
     "homeassistant",
     "generic-csv",
+    "shelly-em-csv",
 )
 #: Metadata kinds handled by mpvbench.ingest.metadata / mpvbench.ingest.systems_toml.
 METADATA_FORMATS = ("mpvbench-metadata", "systems-toml")
@@ -57,6 +65,8 @@ def _csv_kind(header: str) -> str | None:
     except (csv.Error, StopIteration):
         return None
     names = {f.strip().lower() for f in fields}
+    if {"date/time utc", "active energy wh"} <= names:
+        return "shelly-em-csv"
     if {"entity_id", "state", "last_changed"} <= names:
         return "homeassistant"
     if "power" in names and names & set(_TIME_KEYS) and names & {"ws", "relay", "temperature"}:
@@ -117,3 +127,84 @@ def detect_format(path: Path) -> str | None:
     if lines[0].startswith((b"{", b"[")):
         return None
     return _csv_kind(first)
+
+
+def head_devices(path: Path, n_lines: int = 50) -> list[str]:
+    """Device ids named by the first lines of a file (Shelly ``src``/``mac``, MQTT topics,
+    myStrom ``mac``), for matching a file to a system by ``device_ids`` before reading it."""
+    from mpvbench.ingest.readers.tasmota import _device_of
+
+    head = read_head(path, SNIFF_BYTES)
+    found: list[str] = []
+    for raw in head.split(b"\n")[:n_lines]:
+        raw = raw.strip()
+        obj = None
+        if raw.startswith(b"{"):
+            try:
+                obj = json.loads(raw)
+            except (ValueError, RecursionError):
+                continue
+        else:
+            topic, _, payload = raw.partition(b" ")
+            t = topic.decode("utf-8", errors="replace")
+            if "/" in t:
+                if "/tele/" in f"/{t}" or "/stat/" in f"/{t}":
+                    dev = _device_of(t)
+                else:
+                    dev = t.split("/events/rpc")[0].split("/status/")[0].split("/")[0]
+                if dev:
+                    found.append(dev)
+            continue
+        if isinstance(obj, dict):
+            for key in ("src", "mac"):
+                if isinstance(obj.get(key), str):
+                    found.append(obj[key])
+    return list(dict.fromkeys(found))
+
+
+def resolve_format(
+    path: Path, rel: str, systems_config, detected: str | None
+) -> tuple[str | None, str | None, str | None]:
+    """The reader for a file, honouring ``format = ...`` of the system it belongs to.
+
+    The system is found as the pipeline will find it: a ``files`` pattern, the folder convention
+    ``<system_id>/...``, or else the ``device_ids`` of the devices named by the file's first lines
+    (:func:`head_devices`). If that system's entry sets ``format``, it forces the reader, whatever
+    was detected (metadata files keep their kind).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file.
+    rel : str
+        Its path relative to the folder of ``systems.toml`` (POSIX form).
+    systems_config : SystemsConfig or None
+    detected : str or None
+        Result of :func:`detect_format`.
+
+    Returns
+    -------
+    fmt : str or None
+        The format to read the file with (None: not a data file).
+    system_id : str or None
+        The system whose ``format`` decided, else None.
+    note : str or None
+        What was decided, for the file's report, e.g.
+        ``format 'generic-csv' from systems.toml [systems.garage] (matched by files pattern;
+        detected: mystrom-csv)``; None when nothing was forced.
+    """
+    if systems_config is None or detected in METADATA_FORMATS:
+        return detected, None, None
+    sid, how = systems_config.system_of_file(rel)
+    if sid is None:
+        for dev in head_devices(path):
+            sid = systems_config.device_map.get(dev.strip().lower())
+            if sid is not None:
+                how = f"device id {dev!r}"
+                break
+    forced = systems_config.format_of(sid)
+    if forced is None:
+        return detected, None, None
+    note = f"format {forced!r} from systems.toml [systems.{sid}] (matched by {how}"
+    note += f"; detected: {detected})" if detected and detected != forced else ")"
+    return forced, sid, note

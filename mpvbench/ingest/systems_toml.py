@@ -95,6 +95,12 @@ CSV_KEYS: dict[str, tuple[type, ...]] = {
     "delimiter": (str,),
     "decimal": (str,),
     "skip_rows": (int,),
+    "e_interval_wh": (str,),
+    "e_interval_kwh": (str,),
+    "e_interval_ret_wh": (str,),
+    "e_interval_ret_kwh": (str,),
+    "interval_s": _NUM,
+    "ts_marks": (str,),
 }
 #: Site keys a system inherits when it does not set them.
 INHERITED = ("latitude_deg", "longitude_deg", "timezone", "coordinates_approximate")
@@ -141,6 +147,27 @@ class SystemsConfig:
                 if fnmatch.fnmatchcase(rel, pattern):
                     return system_id
         return None
+
+    def system_of_file(self, rel_path: str | Path) -> tuple[str | None, str]:
+        """System a file belongs to before it is read, and how it was matched.
+
+        ``files`` patterns first, then the folder convention ``<system_id>/...`` (a first folder
+        named like a system of this file). Returns ``(None, "")`` when neither applies (device
+        ids are matched from the file's rows, see :func:`mpvbench.ingest.detect.resolve_format`).
+        """
+        sid = self.match_file(rel_path)
+        if sid is not None:
+            return sid, "files pattern"
+        parts = PurePosixPath(Path(rel_path).as_posix()).parts
+        if len(parts) > 1 and parts[0] in self.systems:
+            return parts[0], "folder"
+        return None, ""
+
+    def format_of(self, system_id: str | None) -> str | None:
+        """The ``format`` a system's entry forces, or None."""
+        if system_id is None:
+            return None
+        return (self.systems.get(system_id) or {}).get("format")
 
 
 def _where(path: Path | str | None) -> str:

@@ -74,3 +74,40 @@ def test_detect_real_release(mpvbench_release):
     assert {k for k, v in found.items() if v == "mpvbench-metadata"} == {
         f"{s}_mpv_metadata.md" for s in ("00_ka", "00_pf", "01a", "01b", "01c", "02a", "02b")
     }
+
+
+def test_resolve_format_forces_the_systems_format_however_matched(tmp_path):
+    from mpvbench.ingest.detect import resolve_format
+    from mpvbench.ingest.systems_toml import parse_systems_toml
+
+    cfg = parse_systems_toml(
+        {
+            "systems": {
+                "pat": {"format": "generic-csv", "files": ["logs/pat-*.csv"]},
+                "folder": {"format": "generic-csv"},
+                "dev": {"format": "tasmota", "device_ids": ["plug-7"]},
+                "plain": {"files": ["plain.csv"]},
+            }
+        }
+    )
+    csv_body = "timestamp,power,Ws,relay,temperature\n2024-05-01T10:00:00Z,1,1,true,20\n"
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "folder").mkdir()
+    a = tmp_path / "logs" / "pat-1.csv"
+    b = tmp_path / "folder" / "x.csv"
+    c = tmp_path / "bare.jsonl"
+    d = tmp_path / "plain.csv"
+    for f in (a, b, d):
+        f.write_text(csv_body)
+    c.write_text('tele/plug-7/SENSOR {"Time":"2024-05-01T12:00:00","ENERGY":{"Power":1}}\n')
+    fmt, sid, note = resolve_format(a, "logs/pat-1.csv", cfg, detect_format(a))
+    assert (fmt, sid) == ("generic-csv", "pat")
+    assert note == (
+        "format 'generic-csv' from systems.toml [systems.pat] (matched by files pattern; "
+        "detected: mystrom-csv)"
+    )
+    assert resolve_format(b, "folder/x.csv", cfg, detect_format(b))[:2] == ("generic-csv", "folder")
+    fmt, sid, note = resolve_format(c, "bare.jsonl", cfg, detect_format(c))
+    assert (fmt, sid) == ("tasmota", "dev") and "device id 'plug-7'" in note
+    assert resolve_format(d, "plain.csv", cfg, detect_format(d)) == ("mystrom-csv", None, None)
+    assert resolve_format(d, "plain.csv", None, "mystrom-csv") == ("mystrom-csv", None, None)

@@ -7,7 +7,7 @@ The formats are described in ``docs/formats.md``.
 from __future__ import annotations
 
 from mpvbench.ingest._types import Reader
-from mpvbench.ingest.readers.generic_csv import read_generic_csv
+from mpvbench.ingest.readers.generic_csv import read_generic_csv, read_shelly_em_csv
 from mpvbench.ingest.readers.homeassistant import read_homeassistant
 from mpvbench.ingest.readers.mpvbench_release import read_mpvbench
 from mpvbench.ingest.readers.mystrom import read_mystrom_csv, read_mystrom_json
@@ -24,6 +24,7 @@ __all__ = [
     "read_tasmota",
     "read_homeassistant",
     "read_generic_csv",
+    "read_shelly_em_csv",
 ]
 
 #: Reader of each data format name (metadata kinds are parsed by mpvbench.ingest.metadata and
@@ -37,4 +38,5 @@ READERS: dict[str, Reader] = {
     "tasmota": read_tasmota,
     "homeassistant": read_homeassistant,
     "generic-csv": read_generic_csv,
+    "shelly-em-csv": read_shelly_em_csv,
 }
