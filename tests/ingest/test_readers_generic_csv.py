@@ -126,3 +126,20 @@ def test_generic_csv_bad_interval_options(tmp_path):
         mapping = {"ts": "t", "p_w": "w", **bad}
         with pytest.raises(ConfigError, match=r"\[systems\.m\.csv\]"):
             collect(read_generic_csv, p, ReadContext(system_id="m", options={"csv": mapping}))
+
+
+def test_one_unbalanced_quote_quarantines_its_line_only(tmp_path):
+    """One `"` left open in a 60,000-line CSV: that line is a reject, every other line is read."""
+    from mpvbench.ingest.readers.mystrom import read_mystrom_csv
+
+    lines = ["timestamp,power,Ws,relay,temperature"]
+    for i in range(60_000):
+        lines.append(f"{1714557600 + i},{i % 500},1,true,20")
+    lines[30_001] = '1714587600,"12,1,true,20'
+    p = tmp_path / "big.csv"
+    p.write_text("\n".join(lines) + "\n")
+    r, rej, n, _ = collect(read_mystrom_csv, p, ReadContext(system_id="s", chunk_rows=20_000))
+    assert n == 60_000 and len(r) == 59_999
+    assert rej.source_row.tolist() == [30_002]
+    assert rej.raw.tolist() == ['1714587600,"12,1,true,20']
+    assert "unbalanced quote" in rej.reason.iloc[0]

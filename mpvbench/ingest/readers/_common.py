@@ -801,6 +801,18 @@ def read_csv_block(
         all_reasons = reasons + ["stray carriage return inside the line"] * len(cr_pos)
         order = np.argsort(all_bad, kind="stable")
         return table, keep[good], all_bad[order], [all_reasons[i] for i in order]
+    odd = _odd_quotes(block)
+    if odd.any():
+        # An unbalanced quote would swallow the following lines into one field: reject the line.
+        keep = np.flatnonzero(~odd)
+        table, good, bad, reasons = read_csv_block(
+            block.subset(keep), names, delimiter=delimiter, columns=columns
+        )
+        q_pos = np.flatnonzero(odd)
+        all_bad = np.concatenate([keep[bad], q_pos])
+        all_reasons = reasons + ["unbalanced quote (odd number of '\"' in the line)"] * len(q_pos)
+        order = np.argsort(all_bad, kind="stable")
+        return table, keep[good], all_bad[order], [all_reasons[i] for i in order]
     import pyarrow.csv as pacsv
 
     invalid: list[tuple[int, str]] = []
@@ -836,11 +848,46 @@ def read_csv_block(
         mask[bad] = False
         good = np.flatnonzero(mask)
     if table.num_rows != len(good):
-        raise IngestError(
-            f"CSV block at line {int(block.line_no[0])}: parsed {table.num_rows} rows from "
-            f"{len(good)} lines (a quoted field spans lines?)"
-        )
+        return _read_csv_lines(block, names, delimiter=delimiter, columns=columns)
     return table, good, bad, reasons
+
+
+def _odd_quotes(block: LineBlock) -> np.ndarray:
+    """Mask of the lines of a block with an odd number of ``"`` (an unbalanced quote)."""
+    arr = np.frombuffer(block.data, dtype=np.uint8)
+    csum = np.concatenate([[0], np.cumsum(arr == 34, dtype=np.int64)])
+    return ((csum[block.ends] - csum[block.starts]) % 2).astype(bool)
+
+
+def _read_csv_lines(
+    block: LineBlock, names: Sequence[str], *, delimiter: str, columns: Sequence[str] | None
+) -> tuple[pa.Table, np.ndarray, np.ndarray, list[str]]:
+    """Slow path: parse each line on its own (Python csv), when the block parser is confused."""
+    import csv
+
+    cols = list(columns or names)
+    idx = [list(names).index(c) for c in cols]
+    out: dict[str, list[str]] = {c: [] for c in cols}
+    good: list[int] = []
+    bad: list[int] = []
+    reasons: list[str] = []
+    for i in range(len(block)):
+        try:
+            rows = list(csv.reader([block.text(i)], delimiter=delimiter, strict=True))
+        except csv.Error as exc:
+            bad.append(i)
+            reasons.append(f"malformed CSV line: {exc}")
+            continue
+        fields = rows[0] if rows else []
+        if len(fields) != len(names):
+            bad.append(i)
+            reasons.append(f"expected {len(names)} fields, found {len(fields)}")
+            continue
+        for c, k in zip(cols, idx):
+            out[c].append(fields[k])
+        good.append(i)
+    table = pa.table({c: pa.array(out[c], pa.string()) for c in cols})
+    return table, np.asarray(good, dtype=np.int64), np.asarray(bad, dtype=np.int64), reasons
 
 
 # --------------------------------------------------------------------------------------------
