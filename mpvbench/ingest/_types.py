@@ -59,6 +59,10 @@ class Chunk:
         Raw rows that the reader recognises as not-data and skips by a documented rule (a
         Tasmota ``STATE`` or ``LWT`` message, a Shelly event without power): counted, not
         quarantined as faults.
+    rows_held : int
+        Unterminated last lines held back because the file may still be being written (see
+        ``docs/formats.md``, "Files still being written"): not read, not part of ``rows_read``;
+        the file must be read again once it is complete.
     """
 
     readings: pd.DataFrame
@@ -66,6 +70,7 @@ class Chunk:
     rows_read: int
     rows_joined: int = 0
     rows_skipped: int = 0
+    rows_held: int = 0
 
 
 Reader = Callable[[Path, ReadContext], Iterator[Chunk]]

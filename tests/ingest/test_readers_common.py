@@ -43,9 +43,45 @@ def utc(s: str) -> pd.Timestamp:
 def test_line_blocks_number_physical_lines_and_skip_blanks(tmp_path):
     p = tmp_path / "x.txt"
     p.write_bytes(b"h\r\na\r\n\r\n\nb\nc")  # CRLF, blank lines, no final newline
+    settle(p)  # a complete file: its unterminated last line is read
     blocks = list(iter_line_blocks(p, chunk_rows=2))
     lines = [(int(n), blk.text(i)) for blk in blocks for i, n in enumerate(blk.line_no)]
     assert lines == [(1, "h"), (2, "a"), (5, "b"), (6, "c")]
+    assert sum(b.held for b in blocks) == 0
+
+
+def settle(path: Path) -> None:
+    """Date a file back past SETTLE_S: it is complete, no longer being written."""
+    import os
+
+    from mpvbench.ingest.readers._common import SETTLE_S
+
+    old = path.stat().st_mtime - 2 * SETTLE_S
+    os.utime(path, (old, old))
+
+
+def test_unterminated_last_line_of_a_growing_file_is_held_back(tmp_path):
+    """A cut '24.1' must not be read as '2' nor a cut stamp 'T10:1' as 10:01: held back."""
+    from mpvbench.ingest.readers.mystrom import read_mystrom_json
+
+    p = tmp_path / "growing.jsonl"
+    full = '{"ts": "2024-05-01T10:00:00Z", "power": 312.4}\n{"ts": "2024-05-01T10:01:00Z", "power": 24.1}\n'
+    cut = full[: full.rindex("24.1") + 1]  # ... "power": 2
+    p.write_text(cut)
+    r, rej, n, chunks = collect(read_mystrom_json, p, ReadContext(system_id="s"))
+    assert n == 1 and r.p_w.tolist() == [312.4] and rej.empty
+    assert sum(c.rows_held for c in chunks) == 1
+    p.write_text(full[: full.index("T10:01") + 5])  # a cut stamp "...T10:0"
+    r, rej, n, chunks = collect(read_mystrom_json, p, ReadContext(system_id="s"))
+    assert n == 1 and sum(c.rows_held for c in chunks) == 1
+    p.write_text(full)  # complete: the line is read
+    r, rej, n, chunks = collect(read_mystrom_json, p, ReadContext(system_id="s"))
+    assert r.p_w.tolist() == [312.4, 24.1] and sum(c.rows_held for c in chunks) == 0
+    p.write_text(cut)
+    settle(p)  # closed for good without a final newline: the last line is read as written
+    r, rej, n, chunks = collect(read_mystrom_json, p, ReadContext(system_id="s"))
+    assert r.p_w.tolist() == [312.4] and sum(c.rows_held for c in chunks) == 0
+    assert rej.source_row.tolist() == [2] and rej.reason.iloc[0].startswith("invalid JSON")
 
 
 def test_line_blocks_gzip_by_magic_bytes_and_chunking(tmp_path):
@@ -193,7 +229,7 @@ def test_corrupted_files_never_raise_unexpected(tmp_path_factory):
                 chunks = list(READERS[fmt](path, ctx))
             except MpvbenchError:
                 continue  # a whole-file problem, reported by name (e.g. header destroyed)
-            total = 0
+            total = sum(c.rows_held for c in chunks)  # an unterminated last line held back
             for c in chunks:
                 assert c.rows_read == len(c.readings) + len(c.rejects) + c.rows_skipped
                 assert c.rows_joined == 0

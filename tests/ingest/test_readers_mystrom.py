@@ -12,17 +12,20 @@ from mpvbench.ingest._types import ReadContext
 from mpvbench.ingest.readers.mystrom import read_mystrom_csv, read_mystrom_json
 from tests.ingest.test_readers_common import collect, utc
 
-JSONL = "\n".join(
-    [
-        '{"ts": "2024-05-01T10:00:00Z", "power": 312.4, "Ws": 311.9, "relay": true, "temperature": 24.1}',
-        "",
-        '{"timestamp": 1714557660, "power": -1.5, "Ws": 0, "relay": true}',
-        '{"ts": "2024-05-01T12:02:00", "power": "abc"}',
-        "not json at all",
-        '{"time": "2024-05-01T12:03:00", "power": 5, "temperature": 20}',
-        '{"ts": "2024-05-01T12:04:00+02:00", "Ws": 3}',
-        '{"ts": "2024-03-31T02:30:00", "power": 1}',
-    ]
+JSONL = (
+    "\n".join(
+        [
+            '{"ts": "2024-05-01T10:00:00Z", "power": 312.4, "Ws": 311.9, "relay": true, "temperature": 24.1}',
+            "",
+            '{"timestamp": 1714557660, "power": -1.5, "Ws": 0, "relay": true}',
+            '{"ts": "2024-05-01T12:02:00", "power": "abc"}',
+            "not json at all",
+            '{"time": "2024-05-01T12:03:00", "power": 5, "temperature": 20}',
+            '{"ts": "2024-05-01T12:04:00+02:00", "Ws": 3}',
+            '{"ts": "2024-03-31T02:30:00", "power": 1}',
+        ]
+    )
+    + "\n"
 )
 
 

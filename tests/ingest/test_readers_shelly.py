@@ -19,17 +19,20 @@ SYSTEMS = {
     }
 }
 
-GEN1 = "\n".join(
-    [
-        # unixtime 1714557600 = 2024-05-01 10:00 UTC; meters timestamp = 12:00 local wall clock
-        '{"mac": "A8032AB12345", "unixtime": 1714557600, "meters": [{"power": 312.4, "is_valid": true, "timestamp": 1714564800, "counters": [1, 2, 3], "total": 600}], "temperature": 41.2, "wifi_sta": {"connected": true}}',
-        # no time sync (unixtime 0): local epoch 1714564860 = 12:01 wall clock CEST = 10:01 UTC
-        '{"mac": "A8032AB12345", "unixtime": 0, "meters": [{"power": 100, "is_valid": true, "timestamp": 1714564860, "total": 660}]}',
-        '{"mac": "A8032AB12345", "unixtime": 1714557720, "meters": [{"power": 100, "is_valid": false, "timestamp": 1714564920, "total": 660}]}',
-        '{"mac": "FFFF", "unixtime": 1714557780, "meters": [{"power": 1, "is_valid": true}]}',
-        '{"mac": "A8032AB12345", "unixtime": 1714557840, "meters": []}',
-        '{"mac": "A8032AB12345", "unixtime": 1714557900, "meters": [{"power": "x"}]}',
-    ]
+GEN1 = (
+    "\n".join(
+        [
+            # unixtime 1714557600 = 2024-05-01 10:00 UTC; meters timestamp = 12:00 local wall clock
+            '{"mac": "A8032AB12345", "unixtime": 1714557600, "meters": [{"power": 312.4, "is_valid": true, "timestamp": 1714564800, "counters": [1, 2, 3], "total": 600}], "temperature": 41.2, "wifi_sta": {"connected": true}}',
+            # no time sync (unixtime 0): local epoch 1714564860 = 12:01 wall clock CEST = 10:01 UTC
+            '{"mac": "A8032AB12345", "unixtime": 0, "meters": [{"power": 100, "is_valid": true, "timestamp": 1714564860, "total": 660}]}',
+            '{"mac": "A8032AB12345", "unixtime": 1714557720, "meters": [{"power": 100, "is_valid": false, "timestamp": 1714564920, "total": 660}]}',
+            '{"mac": "FFFF", "unixtime": 1714557780, "meters": [{"power": 1, "is_valid": true}]}',
+            '{"mac": "A8032AB12345", "unixtime": 1714557840, "meters": []}',
+            '{"mac": "A8032AB12345", "unixtime": 1714557900, "meters": [{"power": "x"}]}',
+        ]
+    )
+    + "\n"
 )
 
 
@@ -60,14 +63,17 @@ def test_gen1_local_epoch_needs_zone(tmp_path):
     assert r.ts.tolist() == [utc("2024-05-01 11:01")]  # 12:01 wall clock at UTC+1
 
 
-GEN2 = "\n".join(
-    [
-        '{"id": 0, "apower": 312.4, "voltage": 231.1, "aenergy": {"total": 12345.6, "by_minute": [1, 2, 3], "minute_ts": 1714557600}, "temperature": {"tC": 41.2, "tF": 106.2}, "ts": 1714557612.5}',
-        '{"id": 1, "src": "shellyplus1pm-a8032ab12345", "result": {"id": 0, "apower": 10, "aenergy": {"total": 1.5, "minute_ts": 1714557660}, "temperature": {"tC": 40}}}',
-        '{"id": 0, "apower": 7, "ts": "2024-05-01T10:02:00Z"}',
-        '{"id": 1, "src": "shellyplus1pm-a8032ab12345", "error": {"code": -105, "message": "x"}}',
-        '{"id": 0, "apower": 7}',
-    ]
+GEN2 = (
+    "\n".join(
+        [
+            '{"id": 0, "apower": 312.4, "voltage": 231.1, "aenergy": {"total": 12345.6, "by_minute": [1, 2, 3], "minute_ts": 1714557600}, "temperature": {"tC": 41.2, "tF": 106.2}, "ts": 1714557612.5}',
+            '{"id": 1, "src": "shellyplus1pm-a8032ab12345", "result": {"id": 0, "apower": 10, "aenergy": {"total": 1.5, "minute_ts": 1714557660}, "temperature": {"tC": 40}}}',
+            '{"id": 0, "apower": 7, "ts": "2024-05-01T10:02:00Z"}',
+            '{"id": 1, "src": "shellyplus1pm-a8032ab12345", "error": {"code": -105, "message": "x"}}',
+            '{"id": 0, "apower": 7}',
+        ]
+    )
+    + "\n"
 )
 
 

@@ -9,17 +9,20 @@ from mpvbench.ingest._types import ReadContext
 from mpvbench.ingest.readers.tasmota import read_tasmota
 from tests.ingest.test_readers_common import collect, utc
 
-LOG = "\n".join(
-    [
-        'tele/plug-1/SENSOR {"Time": "2024-05-01T12:00:00", "ENERGY": {"TotalStartTime": "2024-01-01T00:00:00", "Total": 12.345, "Yesterday": 1.2, "Today": 0.8, "Power": 312, "Voltage": 231, "Current": 1.35}}',
-        'tele/plug-1/STATE {"Time": "2024-05-01T12:00:00", "Uptime": "1T00:00:00"}',
-        "tele/plug-1/LWT Online",
-        'tele/plug-2/SENSOR {"Time": "2024-10-27T02:30:00", "ENERGY": {"Total": 1, "Power": 300}}',
-        'tele/plug-2/SENSOR {"Time": "2024-10-27T02:30:00", "ENERGY": {"Total": 1, "Power": 301}}',
-        'tele/plug-1/SENSOR {"Time": "2024-03-31T02:30:00", "ENERGY": {"Total": 12.4, "Power": 300}}',
-        'tele/plug-1/SENSOR {"Time": "2024-05-01T12:02:00", "ENERGY": {"Total": 12.4, "Power": "x"}}',
-        'tele/plug-9/SENSOR {"Time": "2024-05-01T12:02:00", "ENERGY": {"Total": 12.4, "Power": 1}}',
-    ]
+LOG = (
+    "\n".join(
+        [
+            'tele/plug-1/SENSOR {"Time": "2024-05-01T12:00:00", "ENERGY": {"TotalStartTime": "2024-01-01T00:00:00", "Total": 12.345, "Yesterday": 1.2, "Today": 0.8, "Power": 312, "Voltage": 231, "Current": 1.35}}',
+            'tele/plug-1/STATE {"Time": "2024-05-01T12:00:00", "Uptime": "1T00:00:00"}',
+            "tele/plug-1/LWT Online",
+            'tele/plug-2/SENSOR {"Time": "2024-10-27T02:30:00", "ENERGY": {"Total": 1, "Power": 300}}',
+            'tele/plug-2/SENSOR {"Time": "2024-10-27T02:30:00", "ENERGY": {"Total": 1, "Power": 301}}',
+            'tele/plug-1/SENSOR {"Time": "2024-03-31T02:30:00", "ENERGY": {"Total": 12.4, "Power": 300}}',
+            'tele/plug-1/SENSOR {"Time": "2024-05-01T12:02:00", "ENERGY": {"Total": 12.4, "Power": "x"}}',
+            'tele/plug-9/SENSOR {"Time": "2024-05-01T12:02:00", "ENERGY": {"Total": 12.4, "Power": 1}}',
+        ]
+    )
+    + "\n"
 )
 SYSTEMS = {
     "a": {"device_ids": ["plug-1"], "timezone": "Europe/Berlin"},

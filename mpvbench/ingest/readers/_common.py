@@ -11,6 +11,7 @@ from __future__ import annotations
 import gzip
 import io
 import re
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,9 @@ from mpvbench.ingest._types import Chunk
 
 __all__ = [
     "GZIP_MAGIC",
+    "MAX_LINE_BYTES",
+    "SETTLE_S",
+    "overlong_reason",
     "LineBlock",
     "open_binary",
     "read_head",
@@ -55,6 +59,14 @@ __all__ = [
 GZIP_MAGIC = b"\x1f\x8b"
 _BLOCK_MIN_BYTES = 1 << 16
 _BLOCK_MAX_BYTES = 1 << 28
+#: Longest line a reader parses [bytes]. A longer line is a reject (its raw text truncated to
+#: :data:`RAW_PREFIX_BYTES`, its length in the reason); it is never held in memory whole.
+MAX_LINE_BYTES = 1 << 20
+#: Bytes of an overlong line kept as its raw text in quarantine.
+RAW_PREFIX_BYTES = 200
+#: A plain file modified less than this long ago may still be being written [s]: its
+#: unterminated last line is held back (``Chunk.rows_held``) rather than read.
+SETTLE_S = 60.0
 
 
 def open_binary(path: Path) -> io.BufferedIOBase:
@@ -101,6 +113,11 @@ class LineBlock:
         self.line_no = line_no
         self._starts = starts
         self._ends = ends
+        #: Lines longer than MAX_LINE_BYTES met before this block: (line number, raw prefix,
+        #: length in bytes). Not in ``data``; readers report them as rejects.
+        self.overlong: list[tuple[int, str, int]] = []
+        #: Unterminated last lines held back (0 or 1), see SETTLE_S.
+        self.held = 0
 
     def _offsets(self) -> None:
         arr = np.frombuffer(self.data, dtype=np.uint8)
@@ -171,6 +188,25 @@ def _split_block(buf: bytes, first_line: int) -> LineBlock:
     return block.subset(idx)
 
 
+def _may_grow(path: Path) -> bool:
+    """True for a plain (not gzip) file modified less than SETTLE_S ago."""
+    try:
+        with open(path, "rb") as fh:
+            if fh.read(2) == GZIP_MAGIC:
+                return False
+        return (time.time() - Path(path).stat().st_mtime) < SETTLE_S
+    except OSError:
+        return False
+
+
+def overlong_reason(length: int) -> str:
+    """Reject reason of a line longer than :data:`MAX_LINE_BYTES`."""
+    return (
+        f"line too long: {length:,} bytes (limit {MAX_LINE_BYTES:,}); raw text truncated to "
+        f"its first {RAW_PREFIX_BYTES} bytes"
+    )
+
+
 def iter_line_blocks(
     path: Path, *, chunk_rows: int = 1_000_000, skip_lines: int = 0
 ) -> Iterator[LineBlock]:
@@ -179,7 +215,7 @@ def iter_line_blocks(
     Parameters
     ----------
     path : pathlib.Path
-        Plain or gzip-compressed text file.
+        Plain or gzip-compressed text file (gzip is decompressed as a stream).
     chunk_rows : int
         Target number of lines per block (the byte size of a block is estimated from the first
         block's mean line length).
@@ -188,8 +224,14 @@ def iter_line_blocks(
 
     Notes
     -----
-    A UTF-8 byte-order mark at the start of the file is removed. A last line without a trailing
-    newline is returned like any other.
+    * A UTF-8 byte-order mark at the start of the file is removed.
+    * A line longer than :data:`MAX_LINE_BYTES` is not returned: it is listed in the next
+      block's ``overlong`` (line number, first :data:`RAW_PREFIX_BYTES` bytes, length) and
+      read past in bounded pieces, so memory stays bounded whatever the line length.
+    * A last line without a trailing newline is returned like any other when the file is
+      complete: a gzip stream, or a plain file unchanged for :data:`SETTLE_S`. Otherwise the file
+      may still be being written and the line is held back: the last block has ``held = 1``
+      (a block with no lines is yielded for it if need be).
     """
     chunk_rows = max(1, int(chunk_rows))
     block_bytes = _BLOCK_MIN_BYTES
@@ -197,28 +239,54 @@ def iter_line_blocks(
     next_line = 1
     carry = b""
     first = True
+    overlong: list[tuple[int, str, int]] = []
+    skipping: list | None = None  # [line number, prefix, length] of an overlong line being read
+    held = 0
     with open_binary(path) as fh:
         while True:
             try:
-                new = fh.read(block_bytes)
+                new = fh.read(block_bytes if skipping is None else MAX_LINE_BYTES)
             except (OSError, EOFError) as exc:
                 raise IngestError(f"{path}: cannot read past line {next_line}: {exc}") from exc
             eof = not new
+            if skipping is not None:
+                k = new.find(b"\n")
+                if k < 0 and not eof:
+                    skipping[2] += len(new)
+                    continue
+                skipping[2] += k if k >= 0 else 0
+                overlong.append((skipping[0], skipping[1], skipping[2]))
+                skipping = None
+                next_line += 1
+                new = new[k + 1 :] if k >= 0 else b""
+                if not new and not eof:
+                    continue
             buf = carry + new
             if first and buf.startswith(b"\xef\xbb\xbf"):
                 buf = buf[3:]
             first = False
             if eof:
-                if not buf:
+                if not buf and not overlong:
                     break
-                if not buf.endswith(b"\n"):
-                    buf += b"\n"
+                if buf and not buf.endswith(b"\n"):
+                    last = buf.rfind(b"\n") + 1
+                    if buf[last:].strip(b"\r") == b"":
+                        buf = buf[:last]  # a blank last line: nothing to hold back
+                    elif _may_grow(path) and len(buf) - last <= MAX_LINE_BYTES:
+                        buf, held = buf[:last], 1
+                    else:
+                        buf += b"\n"
                 cut = len(buf)
             else:
                 cut = buf.rfind(b"\n") + 1
                 if cut == 0:
-                    carry = buf
-                    block_bytes *= 2
+                    if len(buf) > MAX_LINE_BYTES:
+                        prefix = buf[:RAW_PREFIX_BYTES].decode("utf-8", errors="replace")
+                        skipping = [next_line, prefix, len(buf)]
+                        carry = b""
+                    else:
+                        carry = buf
+                        block_bytes = min(block_bytes * 2, 2 * MAX_LINE_BYTES)
                     continue
             body, carry = buf[:cut], buf[cut:]
             if not body.isascii():
@@ -229,17 +297,31 @@ def iter_line_blocks(
             block = _split_block(body, next_line)
             n_phys = len(block) if len(block) == len(block.line_no) and block._starts is None else 0
             next_line += n_phys or body.count(b"\n")
-            if skip_lines and len(block):
-                keep = block.line_no > skip_lines
-                if not keep.all():
-                    block = block.subset(np.flatnonzero(keep))
+            if len(block) and int((block.ends - block.starts).max()) > MAX_LINE_BYTES:
+                too_long = (block.ends - block.starts) > MAX_LINE_BYTES
+                for i in np.flatnonzero(too_long):
+                    s0 = int(block.starts[i])
+                    prefix = block.data[s0 : s0 + RAW_PREFIX_BYTES].decode(
+                        "utf-8", errors="replace"
+                    )
+                    length = int(block.ends[i] - block.starts[i])
+                    overlong.append((int(block.line_no[i]), prefix, length))
+                block = block.subset(np.flatnonzero(~too_long))
+            if skip_lines:
+                overlong = [o for o in overlong if o[0] > skip_lines]
+                if len(block):
+                    keep = block.line_no > skip_lines
+                    if not keep.all():
+                        block = block.subset(np.flatnonzero(keep))
             if not estimated and len(block):
                 mean_len = max(1.0, len(body) / max(1, body.count(b"\n")))
                 block_bytes = int(
                     min(_BLOCK_MAX_BYTES, max(_BLOCK_MIN_BYTES, mean_len * chunk_rows))
                 )
                 estimated = True
-            if len(block):
+            if len(block) or overlong or (eof and held):
+                block.overlong, overlong = overlong, []
+                block.held = held if eof else 0
                 yield block
             if eof:
                 break
@@ -953,11 +1035,17 @@ class ChunkBuilder:
         pos = np.concatenate([self.rows[bad_idx], np.asarray(self._extra_pos, dtype=np.int64)])
         reasons = [self.reasons[i] for i in bad_idx] + self._extra_reason
         systems = list(self.system_id[bad_idx]) + self._extra_system
-        order = np.argsort(pos, kind="stable")
-        pos = pos[order]
+        rows = list(self.block.line_no[pos])
+        texts = self.block.texts(pos)
+        for line_no, prefix, length in self.block.overlong:
+            rows.append(line_no)
+            texts.append(prefix)
+            reasons.append(overlong_reason(length))
+            systems.append(self.default_system)
+        order = np.argsort(np.asarray(rows, dtype=np.int64), kind="stable")
         rejects = make_rejects(
-            self.block.line_no[pos],
-            self.block.texts(pos),
+            np.asarray(rows, dtype=np.int64)[order],
+            [texts[i] for i in order],
             [reasons[i] for i in order],
             [systems[i] for i in order],
         )
@@ -966,6 +1054,7 @@ class ChunkBuilder:
             rejects=rejects,
             rows_read=len(readings) + len(rejects) + self.rows_skipped,
             rows_skipped=self.rows_skipped,
+            rows_held=self.block.held,
         )
 
 
