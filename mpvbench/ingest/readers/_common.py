@@ -839,6 +839,15 @@ def split_header(path: Path, *, delimiter: str = ",", skip_lines: int = 0) -> tu
     import csv
 
     for block in iter_line_blocks(path, chunk_rows=64, skip_lines=skip_lines):
+        if block.overlong and (not len(block) or block.overlong[0][0] < block.line_no[0]):
+            raise IngestError(f"{path}: header line {overlong_reason(block.overlong[0][2])}")
+        if not len(block):
+            if block.held:
+                raise IngestError(
+                    f"{path}: the header line is not terminated yet (the file is still being "
+                    "written?)"
+                )
+            continue
         text = block.text(0)
         try:
             names = next(csv.reader([text.replace("\r", "")], delimiter=delimiter))
