@@ -12,10 +12,11 @@ import json
 import re
 from pathlib import Path
 
-from mpvbench.ingest.readers._common import read_head
+from mpvbench.ingest.readers._common import open_binary, read_head
 
 __all__ = [
     "detect_format",
+    "explain_format",
     "resolve_format",
     "head_devices",
     "FORMATS",
@@ -43,16 +44,23 @@ SNIFF_BYTES = 16384
 _MPV_DATA = re.compile(r"^(p_watt|t_celsius)[^/]*\.csv$", re.IGNORECASE)
 _MPV_META = re.compile(r"^\d\d[a-z]?_[a-z0-9_]*metadata\.md$", re.IGNORECASE)
 _TOPIC_LINE = re.compile(rb"^\S*tele/\S+\s+\S")
+_CONSOLE_LINE = re.compile(rb"^\d\d:\d\d:\d\d(?:\.\d+)?\s+MQT:\s+\S*(?:tele|stat)/\S+ = \{")
+_SHELLY_TOPIC = re.compile(rb"^\S+/(?:events/rpc|status/(?:switch|pm1|em1?):\d+)\s+\{")
 _TIME_KEYS = ("ts", "timestamp", "time")
 
 
 def _json_kind(obj: dict) -> str | None:
-    if "ENERGY" in obj or ("StatusSNS" in obj and "ENERGY" in obj.get("StatusSNS", {})):
+    sns = obj.get("StatusSNS")
+    if "ENERGY" in obj or (isinstance(sns, dict) and "ENERGY" in sns):
         return "tasmota"
     if isinstance(obj.get("meters"), list):
         return "shelly-gen1"
     status = obj.get("result") if isinstance(obj.get("result"), dict) else obj
     if "apower" in status or "aenergy" in status:
+        return "shelly-gen2"
+    if isinstance(obj.get("method"), str) and obj["method"].startswith("Notify"):
+        return "shelly-gen2"
+    if any(k.split(":")[0] in ("switch", "pm1", "em", "em1") and ":" in k for k in status):
         return "shelly-gen2"
     if "power" in obj and any(k in obj for k in _TIME_KEYS):
         return "mystrom-json"
@@ -86,17 +94,75 @@ def detect_format(path: Path) -> str | None:
     -------
     str or None
         One of :data:`FORMATS` (except ``generic-csv``) or :data:`METADATA_FORMATS`; None for
-        other files (README.md, LICENSE, answer_key.json, images ...).
+        other files (README.md, LICENSE, answer_key.json, images ...). See
+        :func:`explain_format` for the reason of a None.
+    """
+    return explain_format(path)[0]
+
+
+#: Byte-order marks of encodings the readers do not read (they read UTF-8).
+_FOREIGN_BOMS = {
+    b"\xff\xfe\x00\x00": "UTF-32 LE",
+    b"\x00\x00\xfe\xff": "UTF-32 BE",
+    b"\xff\xfe": "UTF-16 LE",
+    b"\xfe\xff": "UTF-16 BE",
+}
+
+
+def explain_format(path: Path) -> tuple[str | None, str | None]:
+    """Format of ``path`` as :func:`detect_format`, and why it is None.
+
+    Never raises for a file's content or name: an unreadable file, a file name that is not
+    UTF-8, UTF-16/UTF-32 text, NUL bytes in the first KB (binary), JSON nested too deeply on the
+    first lines, or content of no known format each give ``(None, reason)``.
+
+    Returns
+    -------
+    fmt : str or None
+    reason : str or None
+        One line saying why the file is not read (None when ``fmt`` is not None).
     """
     path = Path(path)
+    try:
+        path.name.encode("utf-8")
+    except UnicodeEncodeError:
+        shown = path.name.encode("utf-8", errors="surrogateescape").decode("utf-8", "replace")
+        return None, f"file name is not valid UTF-8 ({shown!r}): rename the file"
     name = path.name[:-3] if path.name.lower().endswith(".gz") else path.name
     if name.lower() == "systems.toml":
-        return "systems-toml"
+        return "systems-toml", None
     if _MPV_META.match(name):
-        return "mpvbench-metadata"
-    head = read_head(path, SNIFF_BYTES)
-    if not head or b"\x00" in head[:1024]:
-        return None
+        return "mpvbench-metadata", None
+    try:
+        head = _read_head_strict(path)
+    except (OSError, EOFError) as exc:
+        return None, f"cannot read: {exc}"
+    if not head:
+        return None, "empty file"
+    for bom, enc in _FOREIGN_BOMS.items():
+        if head.startswith(bom):
+            return None, f"{enc} text (byte-order mark): save the file as UTF-8"
+    if b"\x00" in head[:1024]:
+        k = head[:1024]
+        half = max(1, len(k) // 2)
+        if max(k[1::2].count(0), k[0::2].count(0)) > 0.4 * half:
+            return None, "UTF-16 text without byte-order mark (NUL bytes): save it as UTF-8"
+        return None, "binary content (NUL bytes in the first KB), not a text log"
+    try:
+        fmt = _sniff(name, head)
+    except RecursionError:
+        return None, "JSON nested too deeply in the first lines"
+    if fmt is None:
+        return None, "not a supported format (no known header, JSON fields or MQTT topics)"
+    return fmt, None
+
+
+def _read_head_strict(path: Path) -> bytes:
+    with open_binary(path) as fh:
+        return fh.read(SNIFF_BYTES)
+
+
+def _sniff(name: str, head: bytes) -> str | None:
     if head.startswith(b"\xef\xbb\xbf"):
         head = head[3:]
     lines = [ln.strip() for ln in head.split(b"\n")]
@@ -116,8 +182,10 @@ def detect_format(path: Path) -> str | None:
             except ValueError:
                 continue
             kind = _json_kind(obj) if isinstance(obj, dict) else None
-        elif _TOPIC_LINE.match(raw):
+        elif _TOPIC_LINE.match(raw) or _CONSOLE_LINE.match(raw):
             kind = "tasmota"
+        elif _SHELLY_TOPIC.match(raw):
+            kind = "shelly-gen2"
         else:
             continue
         if kind:

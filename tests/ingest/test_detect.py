@@ -111,3 +111,58 @@ def test_resolve_format_forces_the_systems_format_however_matched(tmp_path):
     assert (fmt, sid) == ("tasmota", "dev") and "device id 'plug-7'" in note
     assert resolve_format(d, "plain.csv", cfg, detect_format(d)) == ("mystrom-csv", None, None)
     assert resolve_format(d, "plain.csv", None, "mystrom-csv") == ("mystrom-csv", None, None)
+
+
+@pytest.mark.parametrize(
+    "name, data, reason",
+    [
+        ("deep.jsonl", b"[" * 100_000 + b"]" * 100_000 + b"\n", "not a supported format"),
+        ("deep2.jsonl", b'{"a":' * 50_000 + b"1" + b"}" * 50_000 + b"\n", "nested too deeply"),
+        ("u16.csv", "timestamp,power\n1,2\n".encode("utf-16"), "UTF-16 LE text (byte-order mark)"),
+        ("u16nobom.csv", "timestamp,power\n1,2\n".encode("utf-16-le"), "UTF-16 text without"),
+        ("bin.log", b"tele/p/SENSOR {}\n\x00\x01\x02" * 10, "binary content (NUL bytes"),
+        ("empty.log", b"", "empty file"),
+    ],
+)
+def test_unreadable_files_have_a_reason_not_a_traceback(tmp_path, name, data, reason):
+    from mpvbench.ingest.detect import explain_format
+
+    p = tmp_path / name
+    p.write_bytes(data)
+    fmt, why = explain_format(p)
+    assert fmt is None and why.startswith(reason) or reason in why
+    assert detect_format(p) is None
+
+
+def test_non_utf8_file_name(tmp_path):
+    import os
+
+    from mpvbench.ingest.detect import explain_format
+
+    raw = os.fsencode(str(tmp_path)) + b"/log-\xff.jsonl"
+    with open(raw, "wb") as fh:
+        fh.write(b'{"ts": 1714557600, "power": 1}\n')
+    fmt, why = explain_format(tmp_path / os.fsdecode(b"log-\xff.jsonl"))
+    assert fmt is None and why.startswith("file name is not valid UTF-8")
+
+
+@pytest.mark.parametrize(
+    "line, fmt",
+    [
+        (
+            '12:00:05.120 MQT: tele/p/SENSOR = {"Time":"2024-05-01T12:00:05","ENERGY":{"Power":1}}',
+            "tasmota",
+        ),
+        (
+            'shellyplus1pm-x/events/rpc {"src":"x","method":"NotifyStatus","params":{"ts":1}}',
+            "shelly-gen2",
+        ),
+        ('shellyplus1pm-x/status/switch:0 {"id":0,"apower":1}', "shelly-gen2"),
+        ('{"src":"x","method":"NotifyFullStatus","params":{"ts":1,"em:0":{}}}', "shelly-gen2"),
+        ('{"id":1,"src":"x","result":{"em1:0":{"act_power":1}}}', "shelly-gen2"),
+    ],
+)
+def test_detect_recorded_variants(tmp_path, line, fmt):
+    p = tmp_path / "x.log"
+    p.write_text(line + "\n")
+    assert detect_format(p) == fmt
