@@ -247,3 +247,35 @@ def test_corrupted_files_never_raise_unexpected(tmp_path_factory):
             assert total == max(0, len(lines) - _HEADER.get(fmt, 0))
 
     check()
+
+
+def test_raw_lines_after_a_stray_carriage_return(tmp_path):
+    """After a lone '\\r' inside a line, raw texts must still be those of the rows' own lines.
+
+    Text-mode iteration (``open(newline="")``) splits at the lone '\\r' and hands back the
+    previous line's text for every later row number; raw_lines numbers lines as the readers do.
+    """
+    from mpvbench.ingest.readers._common import raw_lines
+    from mpvbench.ingest.readers.mystrom import read_mystrom_csv
+
+    body = (
+        b"timestamp,power,Ws,relay,temperature\r\n"
+        b"2024-05-01T10:00:00Z,1,1,true,20\r\n"
+        b"2024-05-01T10:01:00Z,2\r,1,true,20\r\n"  # stray CR inside the line
+        b"2024-05-01T10:02:00Z,x,1,true,20\r\n"
+        b"2024-05-01T10:03:00Z,y,1,true,20\r\n"
+    )
+    for name, data in (("a.csv", body), ("b.csv.gz", gzip.compress(body))):
+        p = tmp_path / name
+        p.write_bytes(data)
+        _, rej, _, _ = collect(read_mystrom_csv, p, ReadContext(system_id="s"))
+        got = raw_lines(p, set(rej.source_row))
+        assert got == dict(zip(rej.source_row, rej.raw))
+        assert got[4] == "2024-05-01T10:02:00Z,x,1,true,20"
+        assert got[5] == "2024-05-01T10:03:00Z,y,1,true,20"
+        with open(p if name.endswith("csv") else p, "rb") as fh:
+            head = fh.read(2)
+        if head != b"\x1f\x8b":
+            with open(p, encoding="utf-8", newline="") as fh:
+                text_mode = dict(enumerate((ln.rstrip("\r\n") for ln in fh), start=1))
+            assert text_mode[5] != got[5]  # the text-mode numbering is off by one here

@@ -33,6 +33,7 @@ __all__ = [
     "LineBlock",
     "open_binary",
     "read_head",
+    "raw_lines",
     "iter_line_blocks",
     "localize",
     "resolve_tz",
@@ -77,6 +78,58 @@ def open_binary(path: Path) -> io.BufferedIOBase:
     if magic == GZIP_MAGIC:
         return gzip.open(path, "rb")  # type: ignore[return-value]
     return open(path, "rb")
+
+
+def raw_lines(path: Path, rows: set[int] | Sequence[int]) -> dict[int, str]:
+    """Raw text of the given 1-based physical lines, numbered exactly as the readers number them.
+
+    Only ``\n`` ends a line (a stray ``\r`` inside a line is part of it; a ``\r`` before the
+    ``\n`` is removed), a leading UTF-8 byte-order mark is dropped, bad UTF-8 bytes become
+    U+FFFD, and a line longer than :data:`MAX_LINE_BYTES` is given truncated to
+    :data:`RAW_PREFIX_BYTES`. Reads the file in bounded pieces (gzip decompressed as a stream).
+    Python's text-mode line iteration, by contrast, also ends lines at a lone ``\r``, which
+    shifts every later line number.
+    """
+    wanted = set(int(r) for r in rows)
+    found: dict[int, str] = {}
+    if not wanted:
+        return found
+    last = max(wanted)
+    number = 1
+    line = bytearray()
+    first = True
+    try:
+        with open_binary(path) as fh:
+            while number <= last:
+                piece = fh.read(1 << 20)
+                if first and piece.startswith(b"\xef\xbb\xbf"):
+                    piece = piece[3:]
+                first = False
+                if not piece:
+                    if line and number in wanted:
+                        found[number] = bytes(line).rstrip(b"\r").decode("utf-8", "replace")
+                    break
+                start = 0
+                while True:
+                    k = piece.find(b"\n", start)
+                    part = piece[start:] if k < 0 else piece[start:k]
+                    if number in wanted and len(line) <= MAX_LINE_BYTES:
+                        line += part[: MAX_LINE_BYTES + 1 - len(line)]
+                    if k < 0:
+                        break
+                    if number in wanted:
+                        text = bytes(line)
+                        if len(text) > MAX_LINE_BYTES:
+                            text = text[:RAW_PREFIX_BYTES]
+                        found[number] = text.rstrip(b"\r").decode("utf-8", "replace")
+                    line = bytearray()
+                    number += 1
+                    start = k + 1
+                    if number > last:
+                        break
+    except (OSError, EOFError):
+        pass
+    return found
 
 
 def read_head(path: Path, n_bytes: int = 8192) -> bytes:
