@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pytest
 
 from mpvbench.errors import IngestError
@@ -279,3 +280,32 @@ def test_raw_lines_after_a_stray_carriage_return(tmp_path):
             with open(p, encoding="utf-8", newline="") as fh:
                 text_mode = dict(enumerate((ln.rstrip("\r\n") for ln in fh), start=1))
             assert text_mode[5] != got[5]  # the text-mode numbering is off by one here
+
+
+def test_variable_maps_drive_field_names_and_units(tmp_path, monkeypatch):
+    """Each reader's VARIABLE_MAP is the one mapping it reads by: change it, the output follows."""
+    from mpvbench.ingest.readers import mystrom, shelly, tasmota
+
+    p = tmp_path / "t.log"
+    p.write_text('tele/p/SENSOR {"Time":"2024-05-01T12:00:00","ENERGY":{"Total":2.5,"Power":7}}\n')
+    ctx = ReadContext(system_id="s", tz="UTC")
+    assert collect(tasmota.read_tasmota, p, ctx)[0].e_wh.tolist() == [2500.0]
+    monkeypatch.setitem(tasmota.VARIABLE_MAP, "ENERGY.Total", ("e_wh", 1.0))  # a Wh counter
+    assert collect(tasmota.read_tasmota, p, ctx)[0].e_wh.tolist() == [2.5]
+
+    g = tmp_path / "g.jsonl"
+    g.write_text('{"unixtime": 1714557600, "meters": [{"power": 5, "total": 120}]}\n')
+    assert collect(shelly.read_shelly_gen1, g, ctx)[0].e_wh.tolist() == [2.0]
+    monkeypatch.setitem(shelly.GEN1_VARIABLE_MAP, "meters[0].total", ("e_wh", 1.0))
+    assert collect(shelly.read_shelly_gen1, g, ctx)[0].e_wh.tolist() == [120.0]
+
+    m = tmp_path / "m.jsonl"
+    m.write_text('{"ts": 1714557600, "power": 1.0, "Ws": 3.0}\n')
+    monkeypatch.delitem(mystrom.VARIABLE_MAP, "power")
+    monkeypatch.setitem(mystrom.VARIABLE_MAP, "Ws", ("p_w", 2.0))
+    monkeypatch.setattr(
+        mystrom,
+        "_JSON_SCHEMA",
+        mystrom._JSON_SCHEMA.append(pa.field("Ws", pa.float64())),
+    )
+    assert collect(mystrom.read_mystrom_json, m, ctx)[0].p_w.tolist() == [6.0]

@@ -34,6 +34,7 @@ __all__ = [
     "open_binary",
     "read_head",
     "raw_lines",
+    "field_of",
     "iter_line_blocks",
     "localize",
     "resolve_tz",
@@ -78,6 +79,18 @@ def open_binary(path: Path) -> io.BufferedIOBase:
     if magic == GZIP_MAGIC:
         return gzip.open(path, "rb")  # type: ignore[return-value]
     return open(path, "rb")
+
+
+def field_of(variable_map: Mapping[str, Any], column: str) -> tuple[str, float]:
+    """``(vendor field, factor to the column's unit)`` of ``column`` in a reader's VARIABLE_MAP.
+
+    A reader's ``VARIABLE_MAP`` is ``{vendor field: (mpvbench column, factor)}``: it names the
+    fields the reader reads and the unit conversion it applies (``column = factor * field``).
+    """
+    for field, (col, factor) in variable_map.items():
+        if col == column:
+            return field, float(factor)
+    raise KeyError(f"no field for column {column!r} in the reader's VARIABLE_MAP")
 
 
 def raw_lines(path: Path, rows: set[int] | Sequence[int]) -> dict[int, str]:

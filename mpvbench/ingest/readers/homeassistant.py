@@ -24,6 +24,7 @@ from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
     device_map,
+    field_of,
     iter_line_blocks,
     localize_rows,
     parse_time_strings,
@@ -34,8 +35,16 @@ from mpvbench.ingest.readers._common import (
 
 __all__ = ["read_homeassistant", "VARIABLE_MAP", "UNAVAILABLE_STATES"]
 
-#: Home Assistant column -> mpvbench column.
-VARIABLE_MAP = {"state": "p_w", "last_changed": "ts", "entity_id": "device_id"}
+#: Home Assistant column -> (mpvbench column, factor); drives the reader (the factor of
+#: ``state`` is that of a system with ``unit = "W"``; ``unit = "kW"`` multiplies by 1000).
+VARIABLE_MAP = {
+    "state": ("p_w", 1.0),
+    "last_changed": ("ts", 1.0),
+    "entity_id": ("device_id", 1.0),
+}
+_STATE = field_of(VARIABLE_MAP, "p_w")[0]
+_TIME = field_of(VARIABLE_MAP, "ts")[0]
+_ENTITY = field_of(VARIABLE_MAP, "device_id")[0]
 #: States that mean "no value".
 UNAVAILABLE_STATES = ("unavailable", "unknown", "")
 
@@ -46,7 +55,7 @@ def _entities(path: Path, names: list[str], header_line: int, chunk_rows: int) -
     seen: set[str] = set()
     for block in iter_line_blocks(path, chunk_rows=chunk_rows, skip_lines=header_line):
         table, _good, _bad, _r = read_csv_block(block, names)
-        seen.update(pc.unique(table.column("entity_id")).to_pylist())
+        seen.update(pc.unique(table.column(_ENTITY)).to_pylist())
         if len(seen) > 1:
             break
     return seen
@@ -63,7 +72,7 @@ def read_homeassistant(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     path = Path(path)
     names, header_line = split_header(path)
     names = [n.lower() for n in names]
-    missing = {"entity_id", "state", "last_changed"} - set(names)
+    missing = {_ENTITY, _STATE, _TIME} - set(names)
     if missing:
         raise IngestError(f"{path}: Home Assistant history needs columns {sorted(missing)}")
     dmap = device_map(ctx.systems)
@@ -83,7 +92,7 @@ def read_homeassistant(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         b = ChunkBuilder(block, good, ctx.system_id)
         b.reject_lines(bad, reasons)
         n = len(good)
-        ent = pd.Series(table.column("entity_id").to_pylist(), dtype=object)
+        ent = pd.Series(table.column(_ENTITY).to_pylist(), dtype=object)
         norm = ent.str.strip().str.lower()
         sid = norm.map(dmap).to_numpy(dtype=object)
         if single is not None:
@@ -95,14 +104,14 @@ def read_homeassistant(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             unmapped,
             [f"no system for device '{e}' (add it to systems.toml device_ids)" for e in ent],
         )
-        state = table.column("state").combine_chunks()
+        state = table.column(_STATE).combine_chunks()
         low = pc.utf8_lower(pc.utf8_trim_whitespace(state))
         unavailable = pc.is_in(low, value_set=pa.array(UNAVAILABLE_STATES)).to_numpy(
             zero_copy_only=False
         )
         states = state.to_pylist() if unavailable.any() else [None] * n
         b.fail(unavailable, [f"state '{s}'" for s in states])
-        p_w, pbad, preasons = to_float(state, "state")
+        p_w, pbad, preasons = to_float(state, _STATE)
         b.fail(pbad & ~unavailable, preasons)
         factor = np.ones(n)
         for i, s in enumerate(sid):
@@ -110,7 +119,7 @@ def read_homeassistant(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
                 unit = str(ctx.systems.get(s, {}).get("unit", "W")).lower()
                 factor[i] = _UNIT_FACTOR.get(unit, 1.0)
         aware, naive, tbad, treasons = parse_time_strings(
-            table.column("last_changed").combine_chunks(), "last_changed"
+            table.column(_TIME).combine_chunks(), _TIME
         )
         b.fail(tbad, treasons)
         naive = naive.where(~pd.Series(b.bad))
@@ -119,4 +128,4 @@ def read_homeassistant(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             aware, naive, sid, local_ctx, path, order=block.line_no[good]
         )
         b.fail(lbad, lreasons)
-        yield b.build(ts=ts, p_w=p_w * factor)
+        yield b.build(ts=ts, p_w=p_w * factor * field_of(VARIABLE_MAP, "p_w")[1])

@@ -24,6 +24,7 @@ from mpvbench.errors import IngestError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
+    field_of,
     iter_line_blocks,
     localize_rows,
     map_devices,
@@ -36,8 +37,8 @@ from mpvbench.ingest.readers._common import (
 
 __all__ = ["read_mystrom_json", "read_mystrom_csv", "VARIABLE_MAP", "TIME_FIELDS"]
 
-#: myStrom field -> mpvbench column.
-VARIABLE_MAP = {"power": "p_w", "temperature": "temp_c"}
+#: myStrom field -> (mpvbench column, factor to our unit); drives both readers.
+VARIABLE_MAP = {"power": ("p_w", 1.0), "temperature": ("temp_c", 1.0)}
 #: Accepted names of the stamp, first present wins.
 TIME_FIELDS = ("ts", "timestamp", "time")
 
@@ -69,10 +70,14 @@ def _finish(
     sid, sbad, sreasons = map_devices(devices, ctx, path, n=n, first=first)
     builder.system_id = sid
     builder.fail(sbad, sreasons)
-    p_w, pbad, preasons = to_float(power, "power")
+    p_name, p_factor = field_of(VARIABLE_MAP, "p_w")
+    p_w, pbad, preasons = to_float(power, p_name)
+    p_w = p_w * p_factor
     builder.fail(pbad, preasons)
     if temperature is not None:
-        temp_c, tbad, treasons = to_float(temperature, "temperature", required=False)
+        t_name, t_factor = field_of(VARIABLE_MAP, "temp_c")
+        temp_c, tbad, treasons = to_float(temperature, t_name, required=False)
+        temp_c = temp_c * t_factor
         builder.fail(tbad, treasons)
     else:
         temp_c = None
@@ -114,8 +119,8 @@ def read_mystrom_json(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             path,
             time_raw=time_raw,
             time_name=name,
-            power=table.column("power").combine_chunks(),
-            temperature=table.column("temperature").combine_chunks(),
+            power=table.column(field_of(VARIABLE_MAP, "p_w")[0]).combine_chunks(),
+            temperature=table.column(field_of(VARIABLE_MAP, "temp_c")[0]).combine_chunks(),
             devices=devices,
             first=first,
         )
@@ -137,10 +142,12 @@ def read_mystrom_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     names, header_line = split_header(path)
     lower = [n.lower() for n in names]
     time_col = next((names[lower.index(t)] for t in TIME_FIELDS if t in lower), None)
-    if time_col is None or "power" not in lower:
-        raise IngestError(f"{path}: myStrom CSV needs a 'timestamp' and a 'power' column")
-    power_col = names[lower.index("power")]
-    temp_col = names[lower.index("temperature")] if "temperature" in lower else None
+    p_name = field_of(VARIABLE_MAP, "p_w")[0]
+    t_name = field_of(VARIABLE_MAP, "temp_c")[0]
+    if time_col is None or p_name not in lower:
+        raise IngestError(f"{path}: myStrom CSV needs a 'timestamp' and a '{p_name}' column")
+    power_col = names[lower.index(p_name)]
+    temp_col = names[lower.index(t_name)] if t_name in lower else None
     mac_col = names[lower.index("mac")] if "mac" in lower else None
     used = [c for c in (time_col, power_col, temp_col, mac_col) if c is not None]
     first = True  # first chunk with parsed rows (see map_devices)

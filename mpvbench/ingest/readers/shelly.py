@@ -39,6 +39,7 @@ from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
     epoch_to_utc,
+    field_of,
     iter_line_blocks,
     localize_rows,
     map_devices,
@@ -57,20 +58,21 @@ from mpvbench.ingest.readers._records import (
     records_chunk,
 )
 
-__all__ = ["read_shelly_gen1", "read_shelly_gen2", "GEN1_VARIABLE_MAP", "GEN2_VARIABLE_MAP"]
+__all__ = [
+    "read_shelly_gen1",
+    "read_shelly_gen2",
+    "GEN1_VARIABLE_MAP",
+    "GEN2_COMPONENTS",
+    "GEN2_VARIABLE_MAP",
+]
 
-#: Gen1 field -> (mpvbench column, factor to our unit).
+#: Gen1 field -> (mpvbench column, factor to our unit); drives the Gen1 reader.
 GEN1_VARIABLE_MAP = {
     "meters[0].power": ("p_w", 1.0),
     "meters[0].total": ("e_wh", 1.0 / 60.0),  # watt-minutes -> Wh
     "temperature": ("temp_c", 1.0),
 }
-#: Gen2 field -> (mpvbench column, factor).
-GEN2_VARIABLE_MAP = {
-    "apower": ("p_w", 1.0),
-    "aenergy.total": ("e_wh", 1.0),
-    "temperature.tC": ("temp_c", 1.0),
-}
+
 #: Earliest plausible ``unixtime`` (2000-01-01T00:00:00Z) [s].
 MIN_PLAUSIBLE_UNIXTIME = 946_684_800
 
@@ -137,24 +139,35 @@ def read_shelly_gen1(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             else np.zeros(0, bool)
         )
         b.fail(~has_meter, ["field 'meters': missing or empty"] * n)
-        power = struct_field(table, "meters", 0, "power") if n else pa.array([], pa.float64())
-        p_w, pbad, preasons = to_float(power, "meters[0].power")
+        p_name, p_factor = field_of(GEN1_VARIABLE_MAP, "p_w")
+        e_name, e_factor = field_of(GEN1_VARIABLE_MAP, "e_wh")
+        t_name, t_factor = field_of(GEN1_VARIABLE_MAP, "temp_c")
+        power = (
+            struct_field(table, "meters", 0, p_name.split(".")[-1])
+            if n
+            else pa.array([], pa.float64())
+        )
+        p_w, pbad, preasons = to_float(power, p_name)
         b.fail(pbad, preasons)
         valid = struct_field(table, "meters", 0, "is_valid") if n else pa.array([], pa.bool_())
         invalid = pc.fill_null(pc.equal(valid, False), False).to_numpy(zero_copy_only=False)
         b.fail(invalid, ["field 'meters[0].is_valid': false"] * n)
-        total = struct_field(table, "meters", 0, "total") if n else pa.array([], pa.float64())
-        e_raw, ebad, ereasons = to_float(total, "meters[0].total", required=False)
+        total = (
+            struct_field(table, "meters", 0, e_name.split(".")[-1])
+            if n
+            else pa.array([], pa.float64())
+        )
+        e_raw, ebad, ereasons = to_float(total, e_name, required=False)
         b.fail(ebad, ereasons)
         temp = (
             pc.coalesce(
-                table.column("temperature").combine_chunks(),
+                table.column(t_name).combine_chunks(),
                 pc.struct_field(table.column("tmp").combine_chunks(), "tC"),
             )
             if n
             else pa.array([], pa.float64())
         )
-        temp_c, tbad, treasons = to_float(temp, "temperature", required=False)
+        temp_c, tbad, treasons = to_float(temp, t_name, required=False)
         b.fail(tbad, treasons)
         unixtime = (
             table.column("unixtime").to_numpy() if n else np.array([], dtype=np.float64)
@@ -184,7 +197,7 @@ def read_shelly_gen1(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             what="Shelly Gen1 local-time epochs (meters[0].timestamp)",
         )
         b.fail(lbad, lreasons)
-        yield b.build(ts=ts, p_w=p_w, e_wh=e_raw / 60.0, temp_c=temp_c)
+        yield b.build(ts=ts, p_w=p_w * p_factor, e_wh=e_raw * e_factor, temp_c=temp_c * t_factor)
 
 
 # --------------------------------------------------------------------------------------------
@@ -209,6 +222,8 @@ GEN2_COMPONENTS = {
         ("emdata:{n}", "{p}_total_act_ret_energy"),
     ),
 }
+#: The Gen2+ reader's one mapping of vendor fields to columns (see GEN2_COMPONENTS).
+GEN2_VARIABLE_MAP = GEN2_COMPONENTS
 _KINDS = ("switch", "pm1", "em1", "em")
 _PHASES = ("a", "b", "c")
 #: Methods of notification frames that carry status; other methods (``NotifyEvent``, requests)

@@ -33,7 +33,7 @@ from typing import Any
 
 from mpvbench.errors import ConfigError
 from mpvbench.ingest._types import Chunk, ReadContext
-from mpvbench.ingest.readers._common import iter_line_blocks
+from mpvbench.ingest.readers._common import field_of, iter_line_blocks
 from mpvbench.ingest.readers._records import (
     SKIP,
     DeviceResolver,
@@ -65,8 +65,14 @@ def is_skipped_topic(topic: str) -> bool:
     return last in SKIPPED_TOPICS or bool(_POWER_TOPIC.match(last))
 
 
-#: Tasmota field -> (mpvbench column, factor to our unit).
-VARIABLE_MAP = {"ENERGY.Power": ("p_w", 1.0), "ENERGY.Total": ("e_wh", 1000.0)}  # kWh -> Wh
+#: Tasmota field -> (mpvbench column, factor to our unit); drives the reader. The returned
+#: energy counter is read into ``e_wh`` instead of ``ENERGY.Total`` when the system's
+#: ``invert_power`` is set.
+VARIABLE_MAP = {
+    "ENERGY.Power": ("p_w", 1.0),
+    "ENERGY.Total": ("e_wh", 1000.0),  # kWh -> Wh
+    "ENERGY.ExportActive": ("e_wh_returned", 1000.0),  # kWh -> Wh
+}
 
 
 def _device_of(topic: str) -> str | None:
@@ -161,23 +167,28 @@ def _parse_tasmota_line(line: bytes, resolve: DeviceResolver) -> Record | str | 
     entry = resolve.entry(sid)
     channels = channels_of(entry)
     rec = Record(sid, math.nan, ts_field="Time")
+    p_field, p_factor = field_of(VARIABLE_MAP, "p_w")
+    power = energy.get(p_field.split(".", 1)[1])
     try:
-        rec.p_w = _pick(energy.get("Power"), channels, "ENERGY.Power", sid)
+        rec.p_w = _pick(power, channels, p_field, sid) * p_factor
     except ValueError as exc:
-        rec.reason = _value_reason(exc, "ENERGY.Power", energy.get("Power"))
+        rec.reason = _value_reason(exc, p_field, power)
         return rec
     if math.isnan(rec.p_w):
-        rec.reason = "field 'ENERGY.Power': empty or missing"
+        rec.reason = f"field '{p_field}': empty or missing"
         return rec
-    key = "ExportActive" if entry.get("invert_power") and "ExportActive" in energy else "Total"
-    total = energy.get(key)
+    e_field, e_factor = field_of(VARIABLE_MAP, "e_wh")
+    r_field, r_factor = field_of(VARIABLE_MAP, "e_wh_returned")
+    if entry.get("invert_power") and r_field.split(".", 1)[1] in energy:
+        e_field, e_factor = r_field, r_factor
+    total = energy.get(e_field.split(".", 1)[1])
     try:
-        if isinstance(total, list) or channels is None or not isinstance(energy.get("Power"), list):
-            rec.e_wh = _pick(total, channels, f"ENERGY.{key}", sid) * 1000.0
-        elif len(channels) == len(energy["Power"]):  # one counter for all channels, all read
-            rec.e_wh = as_number(total) * 1000.0
+        if isinstance(total, list) or channels is None or not isinstance(power, list):
+            rec.e_wh = _pick(total, channels, e_field, sid) * e_factor
+        elif len(channels) == len(power):  # one counter for all channels, all read
+            rec.e_wh = as_number(total) * e_factor
     except ValueError as exc:
-        rec.reason = _value_reason(exc, f"ENERGY.{key}", total)
+        rec.reason = _value_reason(exc, e_field, total)
         return rec
     stamp = obj.get("Time")
     if isinstance(stamp, str):
