@@ -309,3 +309,27 @@ def test_variable_maps_drive_field_names_and_units(tmp_path, monkeypatch):
         mystrom._JSON_SCHEMA.append(pa.field("Ws", pa.float64())),
     )
     assert collect(mystrom.read_mystrom_json, m, ctx)[0].p_w.tolist() == [6.0]
+
+
+@pytest.mark.parametrize("chunk_rows", [1, 7, 500, 100_000])
+def test_autumn_dst_repeated_wall_times_pair_across_chunks(tmp_path, chunk_rows):
+    """A 5-second log across the fall-back hour: both occurrences of every repeated wall time
+    are read, whatever the chunk size (first = CEST, second = CET); a wall time of the hour
+    that occurs once is still rejected, at the end of the file."""
+    from mpvbench.ingest.readers.mystrom import read_mystrom_json
+
+    utc_ts = pd.date_range("2024-10-27 00:00", "2024-10-27 01:59:55", freq="5s", tz="UTC")
+    wall = utc_ts.tz_convert("Europe/Berlin").tz_localize(None)
+    lines = [f'{{"ts": "{w:%Y-%m-%dT%H:%M:%S}", "power": {i}}}' for i, w in enumerate(wall)]
+    lines.append('{"ts": "2024-10-27T02:59:59", "power": -1}')  # in the hour, once
+    p = tmp_path / "dst.jsonl"
+    p.write_text("\n".join(lines) + "\n")
+    ctx = ReadContext(system_id="s", tz="Europe/Berlin", chunk_rows=chunk_rows)
+    r, rej, n, _ = collect(read_mystrom_json, p, ctx)
+    assert n == len(lines) == 1441
+    assert len(r) == 1440
+    got = r.sort_values("source_row")
+    assert got.ts.tolist() == list(utc_ts)
+    assert got.p_w.tolist() == list(range(1440))
+    assert rej.source_row.tolist() == [1441]
+    assert "occurs once" in rej.reason.iloc[0]

@@ -54,6 +54,7 @@ __all__ = [
     "struct_field",
     "ChunkBuilder",
     "localize_rows",
+    "DstPairing",
     "epoch_to_utc",
     "EPOCH_UNITS",
 ]
@@ -647,12 +648,54 @@ def resolve_tz(ctx: Any, system_id: str | None, *, default: str | None = None) -
     return default
 
 
+class DstPairing:
+    """Pairs the repeated wall times of the autumn DST change across a whole file.
+
+    A wall time of the fall-back hour read once so far (first occurrence) is held back by the
+    :class:`ChunkBuilder` as *pending* until a later chunk of the file repeats it (then it is a
+    reading, in summer time, in that later chunk) or the file ends (then it is a reject: occurs
+    once). Readers create one per file and yield :meth:`final_chunk` at the end.
+    """
+
+    def __init__(self) -> None:
+        self.seen: dict[tuple[str, Any], int] = {}
+        self.pending: np.ndarray | None = None  # mask over the rows of the last localize call
+        self.reason_of: dict[int, str] = {}  # row of the last localize call -> reason if alone
+        self.held: dict[tuple[str, Any], list[dict]] = {}  # key -> deferred rows
+        self.released: list[dict] = []
+
+    def begin(self) -> None:
+        """Start a chunk."""
+        self.pending = None
+        self.reason_of = {}
+
+    def release(self, keys: Sequence[tuple[str, Any]]) -> None:
+        for k in keys:
+            self.released.extend(self.held.pop(k, []))
+
+    def final_chunk(self) -> Chunk | None:
+        """The rows still pending at the end of the file, as rejects (occur once)."""
+        rows = [r for rs in self.held.values() for r in rs]
+        self.held = {}
+        if not rows:
+            return None
+        rows.sort(key=lambda r: r["source_row"])
+        rejects = make_rejects(
+            [r["source_row"] for r in rows],
+            [r["raw"] for r in rows],
+            [r["reason"] for r in rows],
+            [r["system_id"] for r in rows],
+        )
+        return Chunk(readings=empty_readings(), rejects=rejects, rows_read=len(rows))
+
+
 def localize(
     naive: pd.Series,
     tz: str,
     order: np.ndarray | pd.Series | None = None,
     *,
     groups: np.ndarray | pd.Series | None = None,
+    pairing: DstPairing | None = None,
 ) -> tuple[pd.Series, np.ndarray, list[str | None]]:
     """Turn wall-clock stamps of zone ``tz`` into UTC, applying the DST rules of mpvbench.
 
@@ -666,6 +709,11 @@ def localize(
         File order of the rows (e.g. their line numbers); default: the order of ``naive``.
     groups : array-like, optional
         Rows of different groups (systems, devices) are treated independently for ambiguity.
+    pairing : DstPairing, optional
+        State of the whole file: occurrences of ambiguous wall times in earlier chunks. With it,
+        a first occurrence not yet repeated is *pending* (``pairing.pending`` marks it; its
+        ``ts`` is the summer-time reading) instead of rejected, until a later chunk repeats it
+        or the file ends.
 
     Returns
     -------
@@ -679,12 +727,15 @@ def localize(
     -----
     * A local time in the spring-forward gap does not exist: rejected.
     * A local time in the fall-back hour is ambiguous. When the same wall time occurs at least
-      twice (within the same group and the same chunk of rows), the first occurrence in file order
+      twice (within the same group; within these rows, or with ``pairing`` within the whole
+      file), the first occurrence in file order
       is read as daylight-saving (summer) time and the later ones as standard time. A wall time
       that occurs once is rejected as ambiguous.
     """
     naive = pd.Series(naive).reset_index(drop=True).astype("datetime64[ns]")
     n = len(naive)
+    if pairing is not None:
+        pairing.pending, pairing.reason_of = np.zeros(n, dtype=bool), {}
     try:
         loc_dst = naive.dt.tz_localize(tz, ambiguous=np.ones(n, dtype=bool), nonexistent="NaT")
     except Exception as exc:  # unknown zone name
@@ -714,6 +765,27 @@ def localize(
         rank = frame.groupby(["group", "wall"], sort=False).cumcount().to_numpy()
         count = keys.groupby(["group", "wall"], sort=False)["wall"].transform("size").to_numpy()
         pos = frame["pos"].to_numpy()
+        if pairing is not None:
+            key_list = list(zip(frame["group"], frame["wall"]))
+            prior = np.array([pairing.seen.get(k, 0) for k in key_list], dtype=np.int64)
+            for k in dict.fromkeys(key_list):
+                pairing.seen[k] = pairing.seen.get(k, 0) + int(count[key_list.index(k)])
+            later = (rank + prior) > 0
+            pairing.release([k for k, lt, r in zip(key_list, later, rank) if lt and r == 0])
+            first_alone = ~later & (count == 1)
+            pending = np.zeros(n, dtype=bool)
+            pending[pos[first_alone]] = True
+            pairing.pending = pending
+            for i, k in zip(pos[first_alone], [kk for kk, a in zip(key_list, first_alone) if a]):
+                pairing.reason_of[int(i)] = (
+                    f"ambiguous local time {naive.iloc[i]} in {tz} (occurs once, cannot tell DST)",
+                    tuple(k),
+                )
+            is_dst[pos[later]] = False
+            ts = naive.dt.tz_localize(tz, ambiguous=is_dst, nonexistent="NaT").dt.tz_convert("UTC")
+            ts = ts.astype("datetime64[ns, UTC]")
+            ts[reject] = pd.NaT
+            return ts, reject, reasons
         single = pos[count == 1]
         reject[single] = True
         for i in single:
@@ -1069,6 +1141,8 @@ class ChunkBuilder:
         self._extra_reason: list[str] = []
         self._extra_system: list[Any] = []
         self.rows_skipped = 0
+        #: DST pairing state of the file (see DstPairing), or None.
+        self.pairing: DstPairing | None = None
 
     def skip_lines(self, pos: Sequence[int] | np.ndarray) -> None:
         """Count lines that the reader recognises as not-data by a documented rule (skipped)."""
@@ -1079,6 +1153,36 @@ class ChunkBuilder:
         self._extra_pos.extend(int(p) for p in pos)
         self._extra_reason.extend(reasons)
         self._extra_system.extend([self.default_system] * len(reasons))
+
+    def _defer(self, pending: np.ndarray, columns: dict[str, Any]) -> None:
+        """Hand rows with a not-yet-repeated ambiguous wall time to the file's DstPairing."""
+        pairing = self.pairing
+        assert pairing is not None
+        idx = np.flatnonzero(pending)
+        cols = {}
+        for key, val in columns.items():
+            if val is None or np.isscalar(val):
+                cols[key] = np.full(len(self.rows), np.nan if val is None else val)
+            elif isinstance(val, pd.Series):
+                cols[key] = val.reset_index(drop=True).to_numpy()
+            else:
+                cols[key] = np.asarray(val)
+        frame = make_readings(
+            system_id=self.system_id[idx],
+            source_row=self.block.line_no[self.rows[idx]],
+            **{k: (pd.Series(v[idx]) if k == "ts" else v[idx]) for k, v in cols.items()},
+        )
+        for j, i in enumerate(idx):
+            reading = frame.iloc[j].to_dict()
+            reason, key = pairing.reason_of[int(i)]
+            row = {
+                "reading": reading,
+                "source_row": int(reading["source_row"]),
+                "raw": self.block.text(int(self.rows[i])),
+                "reason": reason,
+                "system_id": self.system_id[i],
+            }
+            pairing.held.setdefault(key, []).append(row)
 
     def fail(self, mask: np.ndarray, reasons: Sequence[str | None]) -> None:
         """Mark rows (aligned with ``rows``) as rejected with their reasons."""
@@ -1091,7 +1195,18 @@ class ChunkBuilder:
         """Chunk with readings = good rows (``columns`` aligned with ``rows``) and all rejects."""
         from mpvbench.ingest._types import Chunk
 
-        ok = ~self.bad
+        pairing = self.pairing
+        pending = None
+        if (
+            pairing is not None
+            and pairing.pending is not None
+            and len(pairing.pending) == len(self.rows)
+            and pairing.pending.any()
+        ):
+            pending = np.asarray(pairing.pending, dtype=bool) & ~self.bad
+        ok = ~self.bad if pending is None else ~self.bad & ~pending
+        if pending is not None and pending.any():
+            self._defer(pending, columns)
         all_ok = bool(ok.all())
         cols = {}
         for key, val in columns.items():
@@ -1106,6 +1221,11 @@ class ChunkBuilder:
         else:
             sid, rows = self.system_id[ok], self.block.line_no[self.rows[ok]]
         readings = make_readings(system_id=sid, source_row=rows, **cols)
+        if pairing is not None and pairing.released:
+            extra = pd.DataFrame([r["reading"] for r in pairing.released])[readings.columns]
+            extra["ts"] = extra["ts"].astype("datetime64[ns, UTC]")
+            pairing.released = []
+            readings = pd.concat([readings, extra], ignore_index=True).astype(readings.dtypes)
         bad_idx = np.flatnonzero(self.bad)
         pos = np.concatenate([self.rows[bad_idx], np.asarray(self._extra_pos, dtype=np.int64)])
         reasons = [self.reasons[i] for i in bad_idx] + self._extra_reason
@@ -1143,8 +1263,12 @@ def localize_rows(
     order: np.ndarray,
     default_tz: str | None = None,
     what: str = "local time stamps",
+    pairing: DstPairing | None = None,
 ) -> tuple[pd.Series, np.ndarray, list[str | None]]:
     """UTC stamps for rows with aware stamps (as is) or naive ones (localised per system zone).
+
+    With ``pairing`` (one per file), ``pairing.pending`` afterwards marks the rows whose
+    ambiguous wall time is not yet repeated (see :class:`DstPairing`).
 
     Raises
     ------
@@ -1157,6 +1281,10 @@ def localize_rows(
     reasons: list[str | None] = [None] * n
     naive = naive.reset_index(drop=True)
     need = naive.notna().to_numpy()
+    pending = np.zeros(n, dtype=bool)
+    alone: dict[int, str] = {}
+    if pairing is not None:
+        pairing.pending, pairing.reason_of = pending, alone
     if not need.any():
         return ts, bad, reasons
     sids = pd.Series(system_id, dtype=object).fillna("")
@@ -1168,7 +1296,17 @@ def localize_rows(
                 f"{path}: {what} need a time zone for system '{sid or '?'}': pass --tz or set "
                 "'timezone' for the system or its site in systems.toml"
             )
-        loc, rej, rs = localize(naive.iloc[rows], tz, order=np.asarray(order)[rows])
+        loc, rej, rs = localize(
+            naive.iloc[rows],
+            tz,
+            order=np.asarray(order)[rows],
+            groups=np.full(len(rows), sid, dtype=object),
+            pairing=pairing,
+        )
+        if pairing is not None and pairing.pending is not None:
+            pending[rows[pairing.pending]] = True
+            for j, why in pairing.reason_of.items():
+                alone[int(rows[j])] = why
         vals = ts.dt.tz_localize(None).to_numpy()
         vals[rows] = loc.dt.tz_localize(None).to_numpy()
         ts = pd.Series(vals).dt.tz_localize("UTC")
@@ -1176,6 +1314,8 @@ def localize_rows(
         for j, i in enumerate(rows):
             if rs[j] is not None:
                 reasons[i] = rs[j]
+    if pairing is not None:
+        pairing.pending, pairing.reason_of = pending, alone
     return ts, bad, reasons
 
 

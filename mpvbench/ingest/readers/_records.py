@@ -25,6 +25,7 @@ from mpvbench.errors import ConfigError, IngestError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
+    DstPairing,
     LineBlock,
     device_map,
     epoch_to_utc,
@@ -200,11 +201,13 @@ def records_chunk(
     path: Path,
     *,
     what: str = "local time stamps",
+    pairing: DstPairing | None = None,
 ) -> Chunk:
     """Assemble the chunk of a block from one parser result per line of the block."""
     pos = [i for i, r in enumerate(results) if isinstance(r, Record)]
     recs: list[Record] = [results[i] for i in pos]  # type: ignore[misc]
     b = ChunkBuilder(block, np.asarray(pos, dtype=np.int64), ctx.system_id)
+    b.pairing = pairing
     b.reject_lines(
         [i for i, r in enumerate(results) if isinstance(r, str)],
         [r for r in results if isinstance(r, str)],
@@ -253,7 +256,14 @@ def records_chunk(
     b.fail(none, [f"field '{r.ts_field}': empty or missing" for r in recs])
     naive = naive.where(~pd.Series(b.bad))
     ts, lbad, lreasons = localize_rows(
-        aware, naive, sid, ctx, path, order=block.line_no[pos] if n else np.array([]), what=what
+        aware,
+        naive,
+        sid,
+        ctx,
+        path,
+        order=block.line_no[pos] if n else np.array([]),
+        what=what,
+        pairing=pairing,
     )
     b.fail(lbad, lreasons)
     return b.build(ts=ts, p_w=p_w, e_wh=e_wh, temp_c=temp_c)

@@ -41,6 +41,7 @@ from mpvbench.errors import ConfigError, IngestError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
+    DstPairing,
     iter_line_blocks,
     localize_rows,
     parse_time_strings,
@@ -165,11 +166,13 @@ def _read_csv(path: Path, ctx: ReadContext, mapping: dict, what: str) -> Iterato
     interval = float(interval) if interval is not None else None
     tz = ctx.tz or mapping.get("tz") or resolve_tz(ctx, ctx.system_id)
     local_ctx = ReadContext(tz=tz)
+    pairing = DstPairing()
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows, skip_lines=header_line):
         table, good, bad, reasons = read_csv_block(
             block, names, delimiter=delimiter, columns=list(dict.fromkeys(wanted.values()))
         )
         b = ChunkBuilder(block, good, ctx.system_id)
+        b.pairing = pairing
         b.reject_lines(bad, reasons)
         n = len(good)
         b.system_id = pd.Series([ctx.system_id] * n, dtype=object).to_numpy()
@@ -196,6 +199,7 @@ def _read_csv(path: Path, ctx: ReadContext, mapping: dict, what: str) -> Iterato
             path,
             order=block.line_no[good],
             what="naive CSV stamps",
+            pairing=pairing,
         )
         b.fail(lbad, lreasons)
         if interval is None and (per_interval or marks == "end"):
@@ -214,3 +218,6 @@ def _read_csv(path: Path, ctx: ReadContext, mapping: dict, what: str) -> Iterato
             temp_c=values.get("temp_c"),
             interval_s=interval if interval is not None else None,
         )
+    tail = pairing.final_chunk()
+    if tail is not None:
+        yield tail

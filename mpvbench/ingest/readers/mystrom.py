@@ -24,6 +24,7 @@ from mpvbench.errors import IngestError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
+    DstPairing,
     field_of,
     iter_line_blocks,
     localize_rows,
@@ -65,8 +66,10 @@ def _finish(
     temperature: pa.Array | None,
     devices: pd.Series | None,
     first: bool,
+    pairing: DstPairing | None = None,
 ) -> Chunk:
     n = len(builder.rows)
+    builder.pairing = pairing
     sid, sbad, sreasons = map_devices(devices, ctx, path, n=n, first=first)
     builder.system_id = sid
     builder.fail(sbad, sreasons)
@@ -86,7 +89,7 @@ def _finish(
     line_no = builder.block.line_no[builder.rows]
     naive = naive.where(~pd.Series(builder.bad))
     ts, lbad, lreasons = localize_rows(
-        aware, naive, sid, ctx, path, order=line_no, what="naive myStrom stamps"
+        aware, naive, sid, ctx, path, order=line_no, what="naive myStrom stamps", pairing=pairing
     )
     builder.fail(lbad, lreasons)
     return builder.build(ts=ts, p_w=p_w, temp_c=temp_c)
@@ -103,6 +106,7 @@ def read_mystrom_json(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     """
     path = Path(path)
     first = True  # first chunk with parsed rows (see map_devices)
+    pairing = DstPairing()
     hint: dict = {}
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows):
         table, good, bad, reasons = read_json_block(
@@ -123,8 +127,12 @@ def read_mystrom_json(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             temperature=table.column(field_of(VARIABLE_MAP, "temp_c")[0]).combine_chunks(),
             devices=devices,
             first=first,
+            pairing=pairing,
         )
         first = first and len(good) == 0
+    tail = pairing.final_chunk()
+    if tail is not None:
+        yield tail
 
 
 def read_mystrom_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
@@ -151,6 +159,7 @@ def read_mystrom_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     mac_col = names[lower.index("mac")] if "mac" in lower else None
     used = [c for c in (time_col, power_col, temp_col, mac_col) if c is not None]
     first = True  # first chunk with parsed rows (see map_devices)
+    pairing = DstPairing()
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows, skip_lines=header_line):
         table, good, bad, reasons = read_csv_block(block, names, columns=used)
         builder = ChunkBuilder(block, good, ctx.system_id)
@@ -168,5 +177,9 @@ def read_mystrom_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             temperature=table.column(temp_col).combine_chunks() if temp_col else None,
             devices=devices,
             first=first,
+            pairing=pairing,
         )
         first = first and len(good) == 0
+    tail = pairing.final_chunk()
+    if tail is not None:
+        yield tail

@@ -38,6 +38,7 @@ import pyarrow.compute as pc
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
+    DstPairing,
     epoch_to_utc,
     field_of,
     iter_line_blocks,
@@ -117,9 +118,11 @@ def read_shelly_gen1(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     """
     path = Path(path)
     first = True  # first chunk with parsed rows (see map_devices)
+    pairing = DstPairing()
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows):
         table, good, bad, reasons = read_json_block(block, _GEN1_SCHEMA)
         b = ChunkBuilder(block, good, ctx.system_id)
+        b.pairing = pairing
         b.reject_lines(bad, reasons)
         n = len(good)
         if n == 0:
@@ -195,6 +198,7 @@ def read_shelly_gen1(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             path,
             order=block.line_no[good],
             what="Shelly Gen1 local-time epochs (meters[0].timestamp)",
+            pairing=pairing,
         )
         b.fail(lbad, lreasons)
         yield b.build(ts=ts, p_w=p_w * p_factor, e_wh=e_raw * e_factor, temp_c=temp_c * t_factor)
@@ -456,11 +460,14 @@ def read_shelly_gen2(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     path = Path(path)
     state = _Gen2State()
     resolve = DeviceResolver(ctx, path)
+    pairing = DstPairing()
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows):
         results = []
         for i in range(len(block)):
             line = block.data[block.starts[i] : block.ends[i]].strip()
             results.append(_parse_gen2_line(line, state, resolve))
         resolve.end_block()
-        chunk = records_chunk(block, results, ctx, path, what="naive Shelly stamps")
-        yield chunk
+        yield records_chunk(block, results, ctx, path, what="naive Shelly stamps", pairing=pairing)
+    tail = pairing.final_chunk()
+    if tail is not None:
+        yield tail

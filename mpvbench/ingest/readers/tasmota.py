@@ -33,7 +33,7 @@ from typing import Any
 
 from mpvbench.errors import ConfigError
 from mpvbench.ingest._types import Chunk, ReadContext
-from mpvbench.ingest.readers._common import field_of, iter_line_blocks
+from mpvbench.ingest.readers._common import DstPairing, field_of, iter_line_blocks
 from mpvbench.ingest.readers._records import (
     SKIP,
     DeviceResolver,
@@ -226,10 +226,14 @@ def read_tasmota(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     """
     path = Path(path)
     resolve = DeviceResolver(ctx, path)
+    pairing = DstPairing()
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows):
         results = [
             _parse_tasmota_line(block.data[block.starts[i] : block.ends[i]].strip(), resolve)
             for i in range(len(block))
         ]
         resolve.end_block()
-        yield records_chunk(block, results, ctx, path, what="Tasmota local 'Time'")
+        yield records_chunk(block, results, ctx, path, what="Tasmota local 'Time'", pairing=pairing)
+    tail = pairing.final_chunk()
+    if tail is not None:
+        yield tail
