@@ -33,6 +33,7 @@ naming the file, the table and the key. A system inherits ``latitude_deg``, ``lo
 from __future__ import annotations
 
 import fnmatch
+import math
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -105,6 +106,10 @@ CSV_KEYS: dict[str, tuple[type, ...]] = {
 #: Site keys a system inherits when it does not set them.
 INHERITED = ("latitude_deg", "longitude_deg", "timezone", "coordinates_approximate")
 _UNITS = ("W", "kW")
+#: Largest systems.toml read [bytes] (a real one is a few KB).
+MAX_TOML_BYTES = 1 << 20
+#: Integers are stored as 64-bit values.
+_INT64 = (-(2**63), 2**63 - 1)
 
 
 @dataclass
@@ -186,6 +191,10 @@ def _check_table(
             )
         types = keys[key]
         ok = isinstance(value, types) and not (isinstance(value, bool) and bool not in types)
+        if ok and isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{where}: [{name}] key '{key}' = {value} is not a finite number")
+        if ok and isinstance(value, int) and not _INT64[0] <= value <= _INT64[1]:
+            raise ConfigError(f"{where}: [{name}] key '{key}' = {value} does not fit in 64 bits")
         if not ok:
             want = " or ".join(t.__name__ for t in types)
             raise ConfigError(
@@ -325,9 +334,22 @@ def load_systems_toml(path: str | Path) -> SystemsConfig:
     path = Path(path)
     try:
         with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
+            data = fh.read(MAX_TOML_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    if len(data) > MAX_TOML_BYTES:
+        raise ConfigError(f"{path}: larger than {MAX_TOML_BYTES // 1024} KiB, not a systems.toml")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); save it as UTF-8"
+        ) from None
+    try:
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc}") from exc
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML: arrays or tables nested too deeply") from None
     return parse_systems_toml(doc, path=path, root=path.parent)

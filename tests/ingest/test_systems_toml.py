@@ -80,3 +80,34 @@ def test_invalid(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message) as info:
         load_systems_toml(p)
     assert str(p) in str(info.value)  # names the file
+
+
+@pytest.mark.parametrize(
+    "body, message",
+    [
+        (b"x = " + b"[" * 3000 + b"]" * 3000 + b"\n", "nested too deeply"),
+        (
+            b"[systems.a]\nname = " + b"{a = " * 3000 + b"1" + b"}" * 3000 + b"\n",
+            "nested too deeply",
+        ),
+        (
+            b"[systems.a]\nmodule_count = 123456789012345678901234567890\n",
+            "does not fit in 64 bits",
+        ),
+        (b'[systems.a]\nname = "\xff\xfe"\n', "not UTF-8 text (byte 0xff on line 2)"),
+        (b"[systems.a]\nmodule_wp = nan\n", "'module_wp' = nan is not a finite number"),
+        (b"[systems.a]\nac_power_w = inf\n", "'ac_power_w' = inf is not a finite number"),
+        (b"[systems.a]\nchannel = 99\n", "channel 99 must be"),
+        (b"[systems.a]\nchannels = []\n", "at least one channel"),
+    ],
+)
+def test_hostile_systems_toml_is_one_line_config_error(tmp_path, body, message):
+    from mpvbench.errors import ConfigError
+    from mpvbench.ingest.systems_toml import load_systems_toml
+
+    p = tmp_path / "systems.toml"
+    p.write_bytes(body)
+    with pytest.raises(ConfigError) as info:
+        load_systems_toml(p)
+    text = str(info.value)
+    assert "\n" not in text and text.startswith(str(p)) and message in text
