@@ -172,7 +172,7 @@ def _sniff(name: str, head: bytes) -> str | None:
     if not lines:
         return None
     first = lines[0].decode("utf-8", errors="replace")
-    if _MPV_DATA.match(name) and first.lower().startswith("time,"):
+    if _MPV_DATA.match(name) and first.lower().replace('"', "").startswith("time,"):
         return "mpvbench"
     votes: dict[str, int] = {}
     for raw in lines[:50]:

@@ -925,18 +925,17 @@ def make_readings(
         ts_col = pd.Series(pd.DatetimeIndex(ts).tz_convert("UTC"), dtype="datetime64[ns, UTC]")
     else:
         ts_col = pd.Series([], dtype="datetime64[ns, UTC]")
-    df = pd.DataFrame(
-        {
-            "system_id": pd.Series(sid, dtype=object),
-            "ts": ts_col,
-            "p_w": p,
-            "e_wh": _col(e_wh),
-            "temp_c": _col(temp_c),
-            "interval_s": _col(interval_s),
-            "source_row": np.asarray(source_row, dtype=np.int64),
-        }
-    )
-    return df[READER_COLUMNS]
+    cols = {
+        "system_id": pd.Series(sid, dtype=object),
+        "ts": ts_col,
+        "p_w": p,
+        "e_wh": _col(e_wh),
+        "temp_c": _col(temp_c),
+        "interval_s": _col(interval_s),
+        "source_row": np.asarray(source_row, dtype=np.int64),
+    }
+    # Built in READER_COLUMNS order, without a reindexing copy.
+    return pd.DataFrame({c: cols[c] for c in READER_COLUMNS}, copy=False)
 
 
 def make_rejects(source_row: Any, raw: Any, reason: Any, system_id: Any) -> pd.DataFrame:
@@ -1083,9 +1082,13 @@ def read_csv_block(
 
 def _odd_quotes(block: LineBlock) -> np.ndarray:
     """Mask of the lines of a block with an odd number of ``"`` (an unbalanced quote)."""
-    arr = np.frombuffer(block.data, dtype=np.uint8)
-    csum = np.concatenate([[0], np.cumsum(arr == 34, dtype=np.int64)])
-    return ((csum[block.ends] - csum[block.starts]) % 2).astype(bool)
+    out = np.zeros(len(block), dtype=bool)
+    if b'"' not in block.data:
+        return out
+    quotes = np.flatnonzero(np.frombuffer(block.data, dtype=np.uint8) == 34)
+    line = np.searchsorted(block.ends, quotes)  # the line each quote is on
+    counts = np.bincount(line, minlength=len(block))[: len(block)]
+    return (counts % 2).astype(bool)
 
 
 def _read_csv_lines(

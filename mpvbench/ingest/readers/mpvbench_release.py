@@ -26,6 +26,7 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 import pandas as pd
@@ -33,11 +34,12 @@ import pandas as pd
 from mpvbench.errors import IngestError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
-    LineBlock,
+    empty_readings,
     iter_line_blocks,
     localize,
     make_readings,
     make_rejects,
+    overlong_reason,
     parse_time_strings,
     read_csv_block,
     split_header,
@@ -53,34 +55,45 @@ DEFAULT_TZ = "Etc/GMT-1"
 VARIABLE_MAP = {"p_watt": "p_w", "t_celsius": "temp_c"}
 
 _NAME_RE = re.compile(r"^(p_watt|t_celsius)(.*?)\.csv(\.gz)?$", re.IGNORECASE)
-_STEP_RE = re.compile(r"_(\d+)\s*min", re.IGNORECASE)
+_STEP_RE = re.compile(r"_(\d+)\s*(min|s|sec)\b", re.IGNORECASE)
 
 
 @dataclass
-class _Cells:
-    """Long form of a wide file: one entry per (line, system) cell, in file order.
+class _Lines:
+    """A wide file parsed line by line (cells are expanded per chunk, not held whole).
 
-    Reasons are kept only for rejected cells, raw texts are fetched from the line blocks on
-    demand (only rejected cells need them).
+    Memory is a few arrays per line plus one float matrix (lines x systems); raw texts are kept
+    only for lines with a rejected cell.
     """
 
     systems: list[str]
-    line_no: np.ndarray  # per cell
-    system: np.ndarray  # per cell (object)
-    wall: np.ndarray  # per cell, datetime64[ns] naive (NaT if bad)
-    ts: pd.Series  # per cell, UTC (NaT if rejected)
-    value: np.ndarray  # per cell float64
-    bad: np.ndarray  # per cell bool
-    reasons: dict[int, str]  # cell index -> reason, for rejected cells
-    blocks: list[LineBlock]
-    line_block: np.ndarray  # per line: index into blocks
-    line_pos: np.ndarray  # per line: position in its block
-    occurrence: np.ndarray  # per cell: n-th line with this wall time (0-based)
+    line_no: np.ndarray  # per line, int64
+    wall: np.ndarray  # per line, datetime64[ns] naive (NaT if bad)
+    ts_ns: np.ndarray  # per line, int64 ns UTC (meaningless where line_bad)
+    line_bad: np.ndarray  # per line bool (bad time, malformed, DST)
+    values: np.ndarray  # lines x systems float64
+    vbad: np.ndarray  # lines x systems bool
+    line_reason: dict[int, str]  # line index -> reason
+    cell_reason: dict[int, str]  # cell index -> reason (value failures)
+    raw: dict[int, str]  # line index -> raw text, for lines with a rejected cell
+    occurrence: np.ndarray  # per line: n-th line with this wall time (0-based)
 
-    def raw(self, cell: int) -> str:
-        """Raw text of the line of a cell."""
+    @property
+    def cell_bad(self) -> np.ndarray:
+        """lines x systems mask of rejected cells."""
+        return self.line_bad[:, None] | self.vbad
+
+    def reason(self, cell: int) -> str:
         line = cell // max(1, len(self.systems))
-        return self.blocks[int(self.line_block[line])].text(int(self.line_pos[line]))
+        if self.line_bad[line]:
+            return self.line_reason.get(line, "bad line")
+        return self.cell_reason.get(cell, "bad value")
+
+    def keys(self) -> pd.MultiIndex | pd.Index:
+        """Per-line join key (wall time, occurrence)."""
+        if not self.occurrence.any():
+            return pd.Index(self.wall)
+        return pd.MultiIndex.from_arrays([self.wall, self.occurrence])
 
 
 def _split_name(path: Path) -> tuple[str, str, bool]:
@@ -100,19 +113,20 @@ def _sibling(path: Path) -> Path | None:
     return None
 
 
-def _parse(path: Path, tz: str) -> _Cells:
+def _parse(path: Path, tz: str) -> _Lines:
     names, header_line = split_header(path)
     if not names or names[0].lower() != "time" or len(names) < 2:
         raise IngestError(f"{path}: header must be 'time' followed by one column per system")
     systems = names[1:]
     n_sys = len(systems)
-    blocks: list[LineBlock] = []
     walls: list[np.ndarray] = []
     tbads: list[np.ndarray] = []
     vals_parts: list[np.ndarray] = []
     vbad_parts: list[np.ndarray] = []
-    line_reason: dict[int, str] = {}  # line index -> reason of a line-level failure
-    cell_reason: dict[int, str] = {}  # cell index -> reason of a value failure
+    line_nos: list[np.ndarray] = []
+    line_reason: dict[int, str] = {}
+    cell_reason: dict[int, str] = {}
+    raw: dict[int, str] = {}
     offset = 0
     for block in iter_line_blocks(path, skip_lines=header_line):
         table, good, badpos, breasons = read_csv_block(block, names)
@@ -125,13 +139,13 @@ def _parse(path: Path, tz: str) -> _Cells:
             line_reason[offset + int(p)] = f"malformed line: {r}"
         if len(good):
             aware, naive, bad, reasons = parse_time_strings(table.column(0), "time")
-            naive = naive.copy()
             has_aware = aware.notna().to_numpy()
+            naive_v = naive.to_numpy(dtype="datetime64[ns]").copy()
             if has_aware.any():  # stamps with an offset: keep the instant, as wall time in tz
-                naive[has_aware] = (
+                naive_v[has_aware] = (
                     aware[has_aware].dt.tz_convert(tz).dt.tz_localize(None).to_numpy()
                 )
-            wall[good] = naive.to_numpy(dtype="datetime64[ns]")
+            wall[good] = naive_v
             tbad[good] = bad
             for j in np.flatnonzero(bad):
                 line_reason[offset + int(good[j])] = reasons[j] or "bad time"
@@ -141,78 +155,130 @@ def _parse(path: Path, tz: str) -> _Cells:
                 vbad[good, k] = vb
                 for j in np.flatnonzero(vb):
                     cell_reason[(offset + int(good[j])) * n_sys + k] = rs[j] or "bad value"
-        blocks.append(block)
+        rejected = tbad | vbad.any(axis=1)
+        for i in np.flatnonzero(rejected):
+            raw[offset + int(i)] = block.text(int(i))
         walls.append(wall)
         tbads.append(tbad)
         vals_parts.append(vals)
         vbad_parts.append(vbad)
+        line_nos.append(block.line_no)
         offset += n
-    n_lines = offset
-    if blocks:
-        wall = np.concatenate(walls)
-        tbad = np.concatenate(tbads)
-        vals = np.vstack(vals_parts)
-        vbad = np.vstack(vbad_parts)
-        line_no = np.concatenate([b.line_no for b in blocks])
-        line_block = np.concatenate(
-            [np.full(len(b), i, dtype=np.int64) for i, b in enumerate(blocks)]
-        )
-        line_pos = np.concatenate([np.arange(len(b), dtype=np.int64) for b in blocks])
-    else:
-        wall = np.array([], dtype="datetime64[ns]")
-        tbad = np.array([], dtype=bool)
-        vals = np.empty((0, n_sys))
-        vbad = np.empty((0, n_sys), dtype=bool)
-        line_no = line_block = line_pos = np.array([], dtype=np.int64)
-    # Time zone per line, whole file at once (the DST ambiguity rule sees every line).
+        for line_no, prefix, length in block.overlong:  # one malformed line each
+            walls.append(np.array([np.datetime64("NaT")], dtype="datetime64[ns]"))
+            tbads.append(np.ones(1, dtype=bool))
+            vals_parts.append(np.full((1, n_sys), np.nan))
+            vbad_parts.append(np.zeros((1, n_sys), dtype=bool))
+            line_nos.append(np.array([line_no], dtype=np.int64))
+            line_reason[offset] = overlong_reason(length)
+            raw[offset] = prefix
+            offset += 1
+    wall = np.concatenate(walls) if walls else np.array([], dtype="datetime64[ns]")
+    tbad = np.concatenate(tbads) if tbads else np.array([], dtype=bool)
+    vals = np.vstack(vals_parts) if vals_parts else np.empty((0, n_sys))
+    vbad = np.vstack(vbad_parts) if vbad_parts else np.empty((0, n_sys), dtype=bool)
+    line_no = np.concatenate(line_nos) if line_nos else np.array([], dtype=np.int64)
+    del walls, vals_parts, vbad_parts
+    ts_ns, lbad, lreasons = _to_utc(wall, tbad, tz, line_no)
+    for i, why in lreasons.items():
+        if not tbad[i]:
+            line_reason[i] = why
+            if i not in raw:
+                raw[i] = _raw_text(path, int(line_no[i]))
+    return _Lines(
+        systems=systems,
+        line_no=line_no,
+        wall=wall,
+        ts_ns=ts_ns,
+        line_bad=tbad | lbad,
+        values=vals,
+        vbad=vbad,
+        line_reason=line_reason,
+        cell_reason=cell_reason,
+        raw=raw,
+        occurrence=_occurrence(wall),
+    )
+
+
+def _raw_text(path: Path, line_no: int) -> str:
+    from mpvbench.ingest.readers._common import raw_lines
+
+    return raw_lines(path, {line_no}).get(line_no, "")
+
+
+def _occurrence(wall: np.ndarray) -> np.ndarray:
+    """n-th line with the same wall time (0 for the first), in file order."""
+    if len(wall) == 0:
+        return np.array([], dtype=np.int64)
+    as_int = wall.view(np.int64)
+    order = np.argsort(as_int, kind="stable")
+    sorted_w = as_int[order]
+    if (np.diff(sorted_w) != 0).all():
+        return np.zeros(len(wall), dtype=np.int64)
+    return pd.Series(wall).groupby(wall, dropna=False).cumcount().to_numpy()
+
+
+def _fixed_offset_s(tz: str) -> float | None:
+    """UTC offset of a zone without DST or other changes since 1970 [s], else None."""
+    try:
+        zone = ZoneInfo(tz)
+    except (ZoneInfoNotFoundError, ValueError):
+        return None
+    from datetime import datetime, timedelta
+
+    offsets = {
+        zone.utcoffset(datetime(1970, 1, 1) + timedelta(days=d)) for d in range(0, 27_000, 13)
+    }
+    if len(offsets) != 1:
+        return None
+    (off,) = offsets
+    return off.total_seconds() if off is not None else None
+
+
+def _to_utc(
+    wall: np.ndarray, tbad: np.ndarray, tz: str, line_no: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, dict[int, str]]:
+    """UTC ns of the wall times of the whole file (the DST rules see every line at once)."""
+    offset = _fixed_offset_s(tz)
+    if offset is not None:  # fixed offset (the release's UTC+01:00): a subtraction
+        ts = wall.view(np.int64) - np.int64(round(offset * 1e9))
+        return ts, np.zeros(len(wall), dtype=bool), {}
     wall_s = pd.Series(wall).where(~pd.Series(tbad))
     ts, lbad, lreasons = localize(wall_s, tz, order=line_no)
-    for i in np.flatnonzero(lbad & ~tbad):
-        line_reason[int(i)] = lreasons[i] or "bad local time"
-    line_bad = tbad | lbad
-    occurrence = (
-        pd.Series(wall).groupby(wall, dropna=False).cumcount().to_numpy()
-        if n_lines
-        else np.array([], dtype=np.int64)
-    )
-    cell_bad = (line_bad[:, None] | vbad).ravel()
-    reasons: dict[int, str] = {}
-    for c in np.flatnonzero(cell_bad):
-        line = int(c) // n_sys
-        reasons[int(c)] = line_reason.get(line) if line_bad[line] else cell_reason[int(c)]
-    return _Cells(
-        systems=systems,
-        line_no=np.repeat(line_no, n_sys),
-        system=np.tile(np.array(systems, dtype=object), n_lines),
-        wall=np.repeat(wall, n_sys),
-        ts=pd.Series(np.repeat(ts.to_numpy(), n_sys), dtype="datetime64[ns, UTC]")
-        if n_lines
-        else pd.Series([], dtype="datetime64[ns, UTC]"),
-        value=vals.ravel(),
-        bad=cell_bad,
-        reasons=reasons,
-        blocks=blocks,
-        line_block=line_block,
-        line_pos=line_pos,
-        occurrence=np.repeat(occurrence, n_sys),
-    )
+    reasons = {int(i): lreasons[i] or "bad local time" for i in np.flatnonzero(lbad)}
+    ts_ns = ts.dt.tz_localize(None).to_numpy(dtype="datetime64[ns]").view(np.int64)
+    return ts_ns, lbad, reasons
 
 
-def _interval_s(path: Path, cells: _Cells) -> float:
+def _interval_s(path: Path, lines: _Lines) -> float:
     _kind, suffix, _gz = _split_name(path)
     m = _STEP_RE.search(suffix)
     if m:
-        return float(int(m.group(1)) * 60)
-    stamps = pd.Series(cells.ts[~cells.bad].unique()).dropna().sort_values()
+        return float(int(m.group(1)) * (60 if m.group(2).lower() == "min" else 1))
+    stamps = np.unique(lines.ts_ns[~lines.line_bad][:100_000])
     if len(stamps) < 2:
         return float("nan")
-    return float(stamps.diff().dt.total_seconds().iloc[1:].median())
+    return float(np.median(np.diff(stamps)) / 1e9)
 
 
-def _keys(cells: _Cells, mask: np.ndarray) -> pd.MultiIndex:
-    return pd.MultiIndex.from_arrays(
-        [cells.system[mask], cells.wall[mask], cells.occurrence[mask]],
-        names=["system", "wall", "occurrence"],
+def _cells_of(lines: _Lines, sl: slice) -> tuple[np.ndarray, np.ndarray]:
+    """(cell indices, bad mask) of the lines ``sl``, in file order."""
+    n_sys = len(lines.systems)
+    cells = np.arange(sl.start * n_sys, sl.stop * n_sys, dtype=np.int64)
+    return cells, lines.cell_bad[sl].ravel()
+
+
+def _rejects(
+    lines: _Lines, cells: np.ndarray, reasons: dict[int, str] | None = None
+) -> pd.DataFrame:
+    n_sys = len(lines.systems)
+    line = cells // n_sys
+    names = np.array(lines.systems, dtype=object)
+    return make_rejects(
+        lines.line_no[line],
+        [lines.raw.get(int(i), "") for i in line],
+        [(reasons or {}).get(int(c)) or lines.reason(int(c)) for c in cells],
+        names[cells % n_sys],
     )
 
 
@@ -234,80 +300,81 @@ def read_mpvbench(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     path = Path(path)
     kind, _suffix, _gz = _split_name(path)
     tz = ctx.tz or DEFAULT_TZ
-    cells = _parse(path, tz)
+    lines = _parse(path, tz)
     sibling = _sibling(path)
     other = _parse(sibling, tz) if sibling is not None else None
-    chunk = max(1, int(ctx.chunk_rows))
+    n_sys = len(lines.systems)
+    n_lines = len(lines.line_no)
+    per_chunk = max(1, int(ctx.chunk_rows) // max(1, n_sys))
+    names = np.array(lines.systems, dtype=object)
     if kind == "p_watt":
-        interval = _interval_s(path, cells)
-        temp = np.full(len(cells.value), np.nan)
+        interval = _interval_s(path, lines)
+        temp = None
         if other is not None:
-            good_t = ~other.bad
-            tser = pd.Series(other.value[good_t], index=_keys(other, good_t))
-            tser = tser[~tser.index.duplicated(keep="first")]
-            good_p = ~cells.bad
-            temp[good_p] = tser.reindex(_keys(cells, good_p)).to_numpy(dtype=np.float64)
-        for start in range(0, len(cells.value), chunk):
-            sl = slice(start, start + chunk)
-            ok = ~cells.bad[sl]
+            idx = other.keys().get_indexer(lines.keys())
+            cols = [other.systems.index(s) if s in other.systems else -1 for s in lines.systems]
+            t_ok = ~other.cell_bad
+            temp = np.full((n_lines, n_sys), np.nan)
+            have = idx >= 0
+            for k, c in enumerate(cols):
+                if c < 0:
+                    continue
+                v = np.where(t_ok[idx[have], c], other.values[idx[have], c], np.nan)
+                temp[have, k] = v
+        for start in range(0, max(n_lines, 0), per_chunk):
+            sl = slice(start, min(n_lines, start + per_chunk))
+            cells, bad = _cells_of(lines, sl)
+            ok = ~bad
+            line = cells[ok] // n_sys
+            ts = pd.Series(lines.ts_ns[line].view("datetime64[ns]")).dt.tz_localize("UTC")
             readings = make_readings(
-                system_id=cells.system[sl][ok],
-                ts=cells.ts.iloc[sl][ok],
-                p_w=cells.value[sl][ok],
-                temp_c=temp[sl][ok],
+                system_id=names[cells[ok] % n_sys],
+                ts=ts,
+                p_w=lines.values[sl].ravel()[ok],
+                temp_c=temp[sl].ravel()[ok] if temp is not None else None,
                 interval_s=interval,
-                source_row=cells.line_no[sl][ok],
+                source_row=lines.line_no[line],
             )
-            rej = np.flatnonzero(cells.bad[sl]) + start
-            rejects = make_rejects(
-                cells.line_no[rej],
-                [cells.raw(int(i)) for i in rej],
-                [cells.reasons[int(i)] for i in rej],
-                cells.system[rej],
-            )
-            yield Chunk(readings=readings, rejects=rejects, rows_read=len(readings) + len(rejects))
+            rejects = _rejects(lines, cells[bad])
+            yield Chunk(readings=readings, rejects=rejects, rows_read=len(cells))
         return
     # t_celsius: accounting only.
-    bad = cells.bad.copy()
-    reason = dict(cells.reasons)
-    good = np.flatnonzero(~bad)
-    if len(good):
-        keys = _keys(cells, ~bad)
+    extra: dict[int, str] = {}
+    bad_all = lines.cell_bad.copy()
+    if n_lines:
         if other is None:
-            matched = np.zeros(len(good), dtype=bool)
+            matched = np.zeros((n_lines, n_sys), dtype=bool)
         else:
-            pkeys = _keys(other, ~other.bad)
-            matched = keys.isin(pkeys)
-        dup = keys.duplicated(keep="first")
-        for j in np.flatnonzero(~matched | dup):
-            i = good[j]
-            bad[i] = True
-            if not matched[j]:
-                src = sibling.name if sibling is not None else "p_watt file (absent)"
-                reason[int(i)] = (
-                    f"field '{cells.system[i]}': no accepted power reading at {cells.wall[i]} "
-                    f"in {src} to join this temperature onto"
+            idx = other.keys().get_indexer(lines.keys())
+            matched = np.zeros((n_lines, n_sys), dtype=bool)
+            p_ok = ~other.cell_bad
+            have = idx >= 0
+            for k, s_name in enumerate(lines.systems):
+                if s_name in other.systems:
+                    c = other.systems.index(s_name)
+                    matched[have, k] = p_ok[idx[have], c]
+        dup = pd.Index(lines.keys()).duplicated(keep="first") if n_lines else np.zeros(0, bool)
+        src = sibling.name if sibling is not None else "p_watt file (absent)"
+        for li, k in zip(*np.nonzero(~bad_all & (~matched | dup[:, None]))):
+            cell = int(li) * n_sys + int(k)
+            bad_all[li, k] = True
+            if not matched[li, k]:
+                extra[cell] = (
+                    f"field '{lines.systems[k]}': no accepted power reading at "
+                    f"{lines.wall[li]} in {src} to join this temperature onto"
                 )
             else:
-                reason[int(i)] = f"field '{cells.system[i]}': duplicate temperature cell"
-    for start in range(0, len(cells.value), chunk):
-        sl = slice(start, start + chunk)
-        n = len(cells.value[sl])
-        rej = np.flatnonzero(bad[sl]) + start
-        rejects = make_rejects(
-            cells.line_no[rej],
-            [cells.raw(int(i)) for i in rej],
-            [reason[int(i)] for i in rej],
-            cells.system[rej],
-        )
+                extra[cell] = f"field '{lines.systems[k]}': duplicate temperature cell"
+            if int(li) not in lines.raw:
+                lines.raw[int(li)] = _raw_text(path, int(lines.line_no[li]))
+    for start in range(0, n_lines, per_chunk):
+        sl = slice(start, min(n_lines, start + per_chunk))
+        cells = np.arange(sl.start * n_sys, sl.stop * n_sys, dtype=np.int64)
+        bad = bad_all[sl].ravel()
+        rejects = _rejects(lines, cells[bad], extra)
         yield Chunk(
-            readings=make_readings(
-                system_id=np.array([], dtype=object),
-                ts=pd.Series([], dtype="datetime64[ns, UTC]"),
-                p_w=np.array([], dtype=np.float64),
-                source_row=np.array([], dtype=np.int64),
-            ),
+            readings=empty_readings(),
             rejects=rejects,
-            rows_read=n,
-            rows_joined=n - len(rejects),
+            rows_read=len(cells),
+            rows_joined=len(cells) - len(rejects),
         )
