@@ -1,0 +1,168 @@
+"""CSV blocks: header, vectorised parse of a block, bad lines located and rejected."""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from mpvbench.errors import IngestError
+from mpvbench.ingest.readers._lines import LineBlock, iter_line_blocks, overlong_reason
+
+
+def split_header(path: Path, *, delimiter: str = ",", skip_lines: int = 0) -> tuple[list[str], int]:
+    """Column names of a delimited file and the physical line number of its header line.
+
+    The header is the first non-blank line after ``skip_lines``.
+    """
+    import csv
+
+    for block in iter_line_blocks(path, chunk_rows=64, skip_lines=skip_lines):
+        if block.overlong and (not len(block) or block.overlong[0][0] < block.line_no[0]):
+            raise IngestError(f"{path}: header line {overlong_reason(block.overlong[0][2])}")
+        if not len(block):
+            if block.held:
+                raise IngestError(
+                    f"{path}: the header line is not terminated yet (the file is still being "
+                    "written?)"
+                )
+            continue
+        text = block.text(0)
+        try:
+            names = next(csv.reader([text.replace("\r", "")], delimiter=delimiter))
+        except (csv.Error, StopIteration) as exc:
+            raise IngestError(f"{path}: unreadable header line: {exc}") from exc
+        return [n.strip() for n in names], int(block.line_no[0])
+    raise IngestError(f"{path}: the file is empty (no header line)")
+
+
+def read_csv_block(
+    block: LineBlock,
+    names: Sequence[str],
+    *,
+    delimiter: str = ",",
+    columns: Sequence[str] | None = None,
+) -> tuple[pa.Table, np.ndarray, np.ndarray, list[str]]:
+    """Parse a block of CSV lines (no header) with every column as text.
+
+    Returns
+    -------
+    table : pyarrow.Table
+        One row per well-formed line, columns ``columns`` (default all ``names``) as strings.
+    good : numpy.ndarray
+        Positions (into ``block``) of the lines in ``table``.
+    bad : numpy.ndarray, reasons : list of str
+        Positions of the lines with the wrong number of fields, and why.
+    """
+    if len(block) == 0:
+        empty = pa.table({n: pa.array([], pa.string()) for n in (columns or names)})
+        return empty, np.array([], dtype=np.int64), np.array([], dtype=np.int64), []
+    if b"\r" in block.data:
+        # A carriage return inside a line would end the row for the CSV parser: reject the line.
+        has_cr = np.array(
+            [b"\r" in block.data[block.starts[i] : block.ends[i]] for i in range(len(block))]
+        )
+        keep = np.flatnonzero(~has_cr)
+        table, good, bad, reasons = read_csv_block(
+            block.subset(keep), names, delimiter=delimiter, columns=columns
+        )
+        cr_pos = np.flatnonzero(has_cr)
+        all_bad = np.concatenate([keep[bad], cr_pos])
+        all_reasons = reasons + ["stray carriage return inside the line"] * len(cr_pos)
+        order = np.argsort(all_bad, kind="stable")
+        return table, keep[good], all_bad[order], [all_reasons[i] for i in order]
+    odd = _odd_quotes(block)
+    if odd.any():
+        # An unbalanced quote would swallow the following lines into one field: reject the line.
+        keep = np.flatnonzero(~odd)
+        table, good, bad, reasons = read_csv_block(
+            block.subset(keep), names, delimiter=delimiter, columns=columns
+        )
+        q_pos = np.flatnonzero(odd)
+        all_bad = np.concatenate([keep[bad], q_pos])
+        all_reasons = reasons + ["unbalanced quote (odd number of '\"' in the line)"] * len(q_pos)
+        order = np.argsort(all_bad, kind="stable")
+        return table, keep[good], all_bad[order], [all_reasons[i] for i in order]
+    import pyarrow.csv as pacsv
+
+    invalid: list[tuple[int, str]] = []
+
+    def _handler(row: Any) -> str:
+        if row.number is not None:
+            invalid.append(
+                (
+                    int(row.number) - 1,
+                    f"expected {row.expected_columns} fields, found {row.actual_columns}",
+                )
+            )
+        return "skip"
+
+    table = pacsv.read_csv(
+        io.BytesIO(block.data),
+        read_options=pacsv.ReadOptions(column_names=list(names), use_threads=False),
+        parse_options=pacsv.ParseOptions(delimiter=delimiter, invalid_row_handler=_handler),
+        convert_options=pacsv.ConvertOptions(
+            column_types={n: pa.string() for n in (columns or names)},
+            strings_can_be_null=False,
+            include_columns=list(columns) if columns else None,
+        ),
+    )
+    if not invalid:
+        good = np.arange(len(block), dtype=np.int64)
+        bad = np.array([], dtype=np.int64)
+        reasons: list[str] = []
+    else:
+        bad = np.array([i for i, _ in invalid], dtype=np.int64)
+        reasons = [r for _, r in invalid]
+        mask = np.ones(len(block), dtype=bool)
+        mask[bad] = False
+        good = np.flatnonzero(mask)
+    if table.num_rows != len(good):
+        return _read_csv_lines(block, names, delimiter=delimiter, columns=columns)
+    return table, good, bad, reasons
+
+
+def _odd_quotes(block: LineBlock) -> np.ndarray:
+    """Mask of the lines of a block with an odd number of ``"`` (an unbalanced quote)."""
+    out = np.zeros(len(block), dtype=bool)
+    if b'"' not in block.data:
+        return out
+    quotes = np.flatnonzero(np.frombuffer(block.data, dtype=np.uint8) == 34)
+    line = np.searchsorted(block.ends, quotes)  # the line each quote is on
+    counts = np.bincount(line, minlength=len(block))[: len(block)]
+    return (counts % 2).astype(bool)
+
+
+def _read_csv_lines(
+    block: LineBlock, names: Sequence[str], *, delimiter: str, columns: Sequence[str] | None
+) -> tuple[pa.Table, np.ndarray, np.ndarray, list[str]]:
+    """Slow path: parse each line on its own (Python csv), when the block parser is confused."""
+    import csv
+
+    cols = list(columns or names)
+    idx = [list(names).index(c) for c in cols]
+    out: dict[str, list[str]] = {c: [] for c in cols}
+    good: list[int] = []
+    bad: list[int] = []
+    reasons: list[str] = []
+    for i in range(len(block)):
+        try:
+            rows = list(csv.reader([block.text(i)], delimiter=delimiter, strict=True))
+        except csv.Error as exc:
+            bad.append(i)
+            reasons.append(f"malformed CSV line: {exc}")
+            continue
+        fields = rows[0] if rows else []
+        if len(fields) != len(names):
+            bad.append(i)
+            reasons.append(f"expected {len(names)} fields, found {len(fields)}")
+            continue
+        for c, k in zip(cols, idx):
+            out[c].append(fields[k])
+        good.append(i)
+    table = pa.table({c: pa.array(out[c], pa.string()) for c in cols})
+    return table, np.asarray(good, dtype=np.int64), np.asarray(bad, dtype=np.int64), reasons
