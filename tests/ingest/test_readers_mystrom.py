@@ -98,3 +98,31 @@ def test_csv_values_and_rejects(tmp_path):
         5: "expected 5 fields, found 2",
         6: "field 'timestamp': 'yesterday' is not a time",
     }
+
+
+def test_epoch_stamps_in_s_ms_us_and_rejected_value_as_written(tmp_path):
+    """Node-RED/JavaScript loggers write milliseconds: the unit is told by magnitude."""
+    p = tmp_path / "node-red.jsonl"
+    p.write_text(
+        '{"ts": 1714557600, "power": 1}\n'
+        '{"ts": 1714557600123, "power": 2}\n'  # ms
+        '{"ts": 1714557600123456, "power": 3}\n'  # us
+        '{"ts": 1.7145576001e9, "power": 4}\n'  # s with a fraction
+        '{"ts": 17145579000000000000, "power": 5}\n'  # out of range
+    )
+    r, rej, n, _ = collect(read_mystrom_json, p, ReadContext(system_id="s"))
+    assert n == 5
+    assert r.ts.tolist() == [
+        utc("2024-05-01 10:00:00"),
+        utc("2024-05-01 10:00:00.123"),
+        utc("2024-05-01 10:00:00.123456"),
+        utc("2024-05-01 10:00:00.1"),
+    ]
+    assert rej.reason.tolist() == ["field 'ts': '17145579000000000000' is not a time"]
+    c = tmp_path / "log.csv"
+    c.write_text(
+        "timestamp,power,Ws,relay,temperature\n1714557600123,2,1,true,20\n1e30,1,1,true,20\n"
+    )
+    r, rej, _, _ = collect(read_mystrom_csv, c, ReadContext(system_id="s"))
+    assert r.ts.tolist() == [utc("2024-05-01 10:00:00.123")]
+    assert rej.reason.tolist() == ["field 'timestamp': '1e30' is not a time"]

@@ -88,7 +88,7 @@ def to_float(
 
 #: Unix epoch stamps: the unit is told by the magnitude of the number [s]: below 1e11 seconds
 #: (up to year 5138), below 1e14 milliseconds (Node-RED, JavaScript ``Date.now()``), below 1e17
-#: microseconds; larger values are rejected.
+#: microseconds; larger values are rejected. Fractions are rounded to the microsecond.
 EPOCH_UNITS = ((1e11, 1e9, "s"), (1e14, 1e6, "ms"), (1e17, 1e3, "us"))
 
 
@@ -110,8 +110,10 @@ def epoch_to_utc(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ok = np.isfinite(v) & (factor > 0)
     vv = np.where(ok, v, 0.0)
     whole = np.floor(vv)
-    # integer part exactly, fraction rounded to the nanosecond (float64 cannot hold ns epochs)
-    ns = whole.astype(np.int64) * factor + np.round((vv - whole) * factor).astype(np.int64)
+    # integer part exactly, fraction rounded to the microsecond (the store's resolution; a
+    # float64 epoch in seconds holds no more: 1714557600.1 is 1714557600.09999990...)
+    frac_us = np.round((vv - whole) * (factor // 1000)).astype(np.int64)
+    ns = whole.astype(np.int64) * factor + frac_us * 1000
     out = ns.view("datetime64[ns]").copy()
     out[~ok] = np.datetime64("NaT")
     return out, ~ok

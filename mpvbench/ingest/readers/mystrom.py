@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -35,6 +36,7 @@ from mpvbench.ingest.readers._common import (
     split_header,
     to_float,
 )
+from mpvbench.ingest.readers._records import raw_json_number
 
 __all__ = ["read_mystrom_json", "read_mystrom_csv", "VARIABLE_MAP", "TIME_FIELDS"]
 
@@ -67,6 +69,7 @@ def _finish(
     devices: pd.Series | None,
     first: bool,
     pairing: DstPairing | None = None,
+    json_lines: bool = False,
 ) -> Chunk:
     n = len(builder.rows)
     builder.pairing = pairing
@@ -85,6 +88,16 @@ def _finish(
     else:
         temp_c = None
     aware, naive, tsbad, tsreasons = parse_time_strings(time_raw, time_name)
+    if json_lines and tsbad.any():  # show a rejected JSON number as written, not re-formatted
+        for i in np.flatnonzero(tsbad):
+            line = builder.block.data[
+                builder.block.starts[builder.rows[i]] : builder.block.ends[builder.rows[i]]
+            ]
+            for name in TIME_FIELDS:
+                raw = raw_json_number(line, name)
+                if raw is not None:
+                    tsreasons[i] = f"field '{name}': '{raw}' is not a time"
+                    break
     builder.fail(tsbad, tsreasons)
     line_no = builder.block.line_no[builder.rows]
     naive = naive.where(~pd.Series(builder.bad))
@@ -128,6 +141,7 @@ def read_mystrom_json(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             devices=devices,
             first=first,
             pairing=pairing,
+            json_lines=True,
         )
         first = first and len(good) == 0
     tail = pairing.final_chunk()
