@@ -21,6 +21,9 @@ _COMMANDS = {
     "ingest": "mpvbench.ingest.cli:ingest_command",
     "query": "mpvbench.store.cli:query_command",
     "simulate": "mpvbench.simulate.cli:simulate_command",
+    "download": "mpvbench.releases.cli:download_command",
+    "diff": "mpvbench.releases.cli:diff_command",
+    "export": "mpvbench.releases.cli:export_command",
 }
 
 
