@@ -717,9 +717,11 @@ def _write_wide(ctxs: list[_Ctx], out: Path, log: FaultLog, start: str) -> dict:
             "corrupt": 0,
             "non_reading": 0,
             "unavailable": 0,
+            "skipped": 0,
             "cells": len(rows) * len(ctxs),
             "rejected_lines": [],
             "duplicate_lines": [],
+            "skipped_lines": [],
             "interval_s": 900,
             "stamp_convention": "naive, fixed UTC+01:00, start of the 15-minute mean",
         }

@@ -10,7 +10,8 @@ A :class:`LineFile` holds the lines of one raw file in order, each with its kind
 ``duplicate``
     an exact copy of the line before it;
 ``non_reading``
-    a well-formed line that is not a reading (a Tasmota ``STATE`` message), to be rejected;
+    a well-formed line that is not a reading (a Tasmota ``STATE`` message), to be skipped (counted
+    as a skipped row by the reader's documented rule, not quarantined);
 ``unavailable``
     a Home Assistant ``unavailable``/``unknown`` state, to be rejected.
 
@@ -29,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 KINDS = ("good", "corrupt", "duplicate", "non_reading", "unavailable")
-REJECTED_KINDS = ("corrupt", "non_reading", "unavailable")
+REJECTED_KINDS = ("corrupt", "unavailable")
+SKIPPED_KINDS = ("non_reading",)
 
 
 @dataclass
@@ -115,12 +117,15 @@ class LineFile:
         offset = self.first_line_number()
         counts = dict.fromkeys(KINDS, 0)
         rejected_lines: list[int] = []
+        skipped_lines: list[int] = []
         duplicate_lines: list[int] = []
         for i, line in enumerate(self.lines):
             no = i + offset
             counts[line.kind] += 1
             if line.kind in REJECTED_KINDS:
                 rejected_lines.append(no)
+            elif line.kind in SKIPPED_KINDS:
+                skipped_lines.append(no)
             elif line.kind == "duplicate":
                 duplicate_lines.append(no)
             for fid in line.tags:
@@ -139,8 +144,10 @@ class LineFile:
             "corrupt": counts["corrupt"],
             "non_reading": counts["non_reading"],
             "unavailable": counts["unavailable"],
+            "skipped": sum(counts[k] for k in SKIPPED_KINDS),
             "rejected_lines": rejected_lines,
             "duplicate_lines": duplicate_lines,
+            "skipped_lines": skipped_lines,
         }
 
 

@@ -108,8 +108,14 @@ def parse_shelly_gen2(line: str):
     return datetime.fromtimestamp(_number(d["ts"]), timezone.utc), _number(d["result"]["apower"])
 
 
+class NotAReading(Exception):
+    """A well-formed line that is not a reading (skipped by the readers' documented rule)."""
+
+
 def parse_tasmota(line: str):
     topic, payload = line.split(" ", 1)
+    if re.fullmatch(r"tele/[^/]+/STATE", topic):
+        raise NotAReading(topic)
     if not re.fullmatch(r"tele/[^/]+/SENSOR", topic):
         raise ValueError("not a SENSOR message")
     d = json.loads(payload)
@@ -141,6 +147,8 @@ def parse_file(out: Path, key: dict, rel: str):
     for no, line in enumerate(lines[first - 1 :], start=first):
         try:
             ok[no] = PARSERS[fmt](line)
+        except NotAReading:
+            assert no in counts["skipped_lines"], (rel, no)
         except (ValueError, KeyError, TypeError, IndexError, AttributeError):
             bad.add(no)
     return lines, ok, bad
@@ -209,8 +217,9 @@ def test_accounting_invariant_and_rejected_lines(sample):
         c = key["counts"][rel]
         lines, ok, bad = parse_file(out, key, rel)
         assert len(lines) == c["lines"] + c["header_lines"], rel
-        assert c["lines"] == c["good"] + c["rejected"] + c["duplicates"], rel
-        assert c["rejected"] == c["corrupt"] + c["non_reading"] + c["unavailable"], rel
+        assert c["lines"] == c["good"] + c["rejected"] + c["duplicates"] + c["skipped"], rel
+        assert c["rejected"] == c["corrupt"] + c["unavailable"], rel
+        assert c["skipped"] == c["non_reading"], rel
         # exactly the listed lines fail a strict parser (duplicates parse: they are exact copies)
         assert bad == set(c["rejected_lines"]), rel
         assert len(c["duplicate_lines"]) == c["duplicates"]
@@ -297,7 +306,8 @@ def test_dst_gap_in_local_time_files(sample):
         fmt = key["systems"][f["system_id"]]["format"]
         locals_ = []
         for no in range(1, len(lines) + 1):
-            if no in key["counts"][f["file"]]["rejected_lines"]:
+            c = key["counts"][f["file"]]
+            if no in c["rejected_lines"] or no in c["skipped_lines"]:
                 continue
             d = json.loads(lines[no - 1].split(" ", 1)[1] if fmt == "tasmota" else lines[no - 1])
             if fmt == "tasmota":
@@ -535,12 +545,14 @@ def test_readers_reject_exactly_the_answer_key_lines(sample):
             continue
         tz = cfg["sites"][cfg["systems"][sid]["site"]]["timezone"]  # as the pipeline resolves it
         ctx = ReadContext(system_id=sid, tz=tz, options=cfg["systems"][sid], systems=cfg["systems"])
-        read = accepted = 0
+        read = accepted = skipped = 0
         rejected: set[int] = set()
         for chunk in READERS[fmt](out / rel, ctx):
             read += chunk.rows_read
             accepted += len(chunk.readings)
+            skipped += chunk.rows_skipped
             rejected |= set(chunk.rejects["source_row"].tolist())
         assert read == c["lines"], rel
+        assert skipped == c["skipped"], rel
         assert accepted == c["good"] + c["duplicates"], rel
         assert rejected == set(c["rejected_lines"]), rel

@@ -33,7 +33,11 @@ def test_accounting_invariant_per_file(sample):
     for rel, counts in key["counts"].items():
         row = ingests.loc[(base / "raw" / rel).resolve().as_posix()]
         assert row.status == "ok"
-        assert row.rows_read == row.rows_accepted + row.rows_quarantined + row.rows_duplicate
+        assert (
+            row.rows_read
+            == row.rows_accepted + row.rows_quarantined + row.rows_duplicate + row.rows_skipped
+        )
+        assert row.rows_skipped == counts["skipped"], rel  # Tasmota STATE lines
         cells = counts.get("cells")  # wide files: one row per line and system
         expected_read = cells if cells is not None else counts["lines"]  # data lines
         assert row.rows_read == expected_read, rel
