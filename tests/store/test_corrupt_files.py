@@ -140,8 +140,11 @@ def test_corrupted_files_never_raise_and_bad_rows_are_quarantined(templates, tmp
     assert (q.reason.str.len() > 0).all()
     kept = data.decode("utf-8", errors="replace").split("\n")
     non_blank = sum(1 for line in kept if line.rstrip("\r") != "")
+    # a cut last line of a freshly written file is held back (not read): it may still grow
+    # (a gzip stream is complete by construction: its last line is read)
+    held = 1 if not gz and kept and kept[-1].rstrip("\r") != "" else 0
     if not has_header:
-        assert file_report.rows_read == non_blank
+        assert file_report.rows_read == non_blank - held
         # every garbage line that survived the truncation is in quarantine, by its line number
         complete = len(kept) - 1  # the last piece may be cut by the truncation
         quarantined = set(q.source_row)
