@@ -16,6 +16,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -24,6 +25,8 @@ from mpvbench.errors import IngestError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
+    DstPairing,
+    field_of,
     iter_line_blocks,
     localize_rows,
     map_devices,
@@ -33,11 +36,12 @@ from mpvbench.ingest.readers._common import (
     split_header,
     to_float,
 )
+from mpvbench.ingest.readers._records import raw_json_number
 
 __all__ = ["read_mystrom_json", "read_mystrom_csv", "VARIABLE_MAP", "TIME_FIELDS"]
 
-#: myStrom field -> mpvbench column.
-VARIABLE_MAP = {"power": "p_w", "temperature": "temp_c"}
+#: myStrom field -> (mpvbench column, factor to our unit); drives both readers.
+VARIABLE_MAP = {"power": ("p_w", 1.0), "temperature": ("temp_c", 1.0)}
 #: Accepted names of the stamp, first present wins.
 TIME_FIELDS = ("ts", "timestamp", "time")
 
@@ -64,24 +68,41 @@ def _finish(
     temperature: pa.Array | None,
     devices: pd.Series | None,
     first: bool,
+    pairing: DstPairing | None = None,
+    json_lines: bool = False,
 ) -> Chunk:
     n = len(builder.rows)
+    builder.pairing = pairing
     sid, sbad, sreasons = map_devices(devices, ctx, path, n=n, first=first)
     builder.system_id = sid
     builder.fail(sbad, sreasons)
-    p_w, pbad, preasons = to_float(power, "power")
+    p_name, p_factor = field_of(VARIABLE_MAP, "p_w")
+    p_w, pbad, preasons = to_float(power, p_name)
+    p_w = p_w * p_factor
     builder.fail(pbad, preasons)
     if temperature is not None:
-        temp_c, tbad, treasons = to_float(temperature, "temperature", required=False)
+        t_name, t_factor = field_of(VARIABLE_MAP, "temp_c")
+        temp_c, tbad, treasons = to_float(temperature, t_name, required=False)
+        temp_c = temp_c * t_factor
         builder.fail(tbad, treasons)
     else:
         temp_c = None
     aware, naive, tsbad, tsreasons = parse_time_strings(time_raw, time_name)
+    if json_lines and tsbad.any():  # show a rejected JSON number as written, not re-formatted
+        for i in np.flatnonzero(tsbad):
+            line = builder.block.data[
+                builder.block.starts[builder.rows[i]] : builder.block.ends[builder.rows[i]]
+            ]
+            for name in TIME_FIELDS:
+                raw = raw_json_number(line, name)
+                if raw is not None:
+                    tsreasons[i] = f"field '{name}': '{raw}' is not a time"
+                    break
     builder.fail(tsbad, tsreasons)
     line_no = builder.block.line_no[builder.rows]
     naive = naive.where(~pd.Series(builder.bad))
     ts, lbad, lreasons = localize_rows(
-        aware, naive, sid, ctx, path, order=line_no, what="naive myStrom stamps"
+        aware, naive, sid, ctx, path, order=line_no, what="naive myStrom stamps", pairing=pairing
     )
     builder.fail(lbad, lreasons)
     return builder.build(ts=ts, p_w=p_w, temp_c=temp_c)
@@ -98,6 +119,7 @@ def read_mystrom_json(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     """
     path = Path(path)
     first = True  # first chunk with parsed rows (see map_devices)
+    pairing = DstPairing()
     hint: dict = {}
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows):
         table, good, bad, reasons = read_json_block(
@@ -114,12 +136,17 @@ def read_mystrom_json(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             path,
             time_raw=time_raw,
             time_name=name,
-            power=table.column("power").combine_chunks(),
-            temperature=table.column("temperature").combine_chunks(),
+            power=table.column(field_of(VARIABLE_MAP, "p_w")[0]).combine_chunks(),
+            temperature=table.column(field_of(VARIABLE_MAP, "temp_c")[0]).combine_chunks(),
             devices=devices,
             first=first,
+            pairing=pairing,
+            json_lines=True,
         )
         first = first and len(good) == 0
+    tail = pairing.final_chunk()
+    if tail is not None:
+        yield tail
 
 
 def read_mystrom_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
@@ -137,13 +164,16 @@ def read_mystrom_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     names, header_line = split_header(path)
     lower = [n.lower() for n in names]
     time_col = next((names[lower.index(t)] for t in TIME_FIELDS if t in lower), None)
-    if time_col is None or "power" not in lower:
-        raise IngestError(f"{path}: myStrom CSV needs a 'timestamp' and a 'power' column")
-    power_col = names[lower.index("power")]
-    temp_col = names[lower.index("temperature")] if "temperature" in lower else None
+    p_name = field_of(VARIABLE_MAP, "p_w")[0]
+    t_name = field_of(VARIABLE_MAP, "temp_c")[0]
+    if time_col is None or p_name not in lower:
+        raise IngestError(f"{path}: myStrom CSV needs a 'timestamp' and a '{p_name}' column")
+    power_col = names[lower.index(p_name)]
+    temp_col = names[lower.index(t_name)] if t_name in lower else None
     mac_col = names[lower.index("mac")] if "mac" in lower else None
     used = [c for c in (time_col, power_col, temp_col, mac_col) if c is not None]
     first = True  # first chunk with parsed rows (see map_devices)
+    pairing = DstPairing()
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows, skip_lines=header_line):
         table, good, bad, reasons = read_csv_block(block, names, columns=used)
         builder = ChunkBuilder(block, good, ctx.system_id)
@@ -161,5 +191,9 @@ def read_mystrom_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             temperature=table.column(temp_col).combine_chunks() if temp_col else None,
             devices=devices,
             first=first,
+            pairing=pairing,
         )
         first = first and len(good) == 0
+    tail = pairing.final_chunk()
+    if tail is not None:
+        yield tail
