@@ -30,7 +30,6 @@ from __future__ import annotations
 import concurrent.futures
 import concurrent.futures.process
 import errno
-import gzip
 import hashlib
 import logging
 import os
@@ -51,6 +50,8 @@ from mpvbench import _schema
 from mpvbench._faults import checkpoint, worker_checkpoint
 from mpvbench.errors import IngestError, MpvbenchError, StoreError
 from mpvbench.ingest._types import Chunk, ReadContext
+from mpvbench.ingest.detect import explain_format, resolve_format
+from mpvbench.ingest.readers._lines import raw_lines
 from mpvbench.store import Store, Transaction, open_store, partition_dir
 
 __all__ = ["ingest", "IngestReport", "FileReport"]
@@ -171,6 +172,7 @@ class FileReport:
     rows_duplicate: int = 0
     rows_joined: int = 0  # accepted by joining onto another file's readings (included in accepted)
     rows_skipped: int = 0  # not-data rows by the reader's documented rule
+    rows_held: int = 0  # an unterminated last line held back (not part of rows_read)
     message: str | None = None
     system_ids: list[str] = field(default_factory=list)
 
@@ -251,32 +253,6 @@ def _sha256(path: Path) -> tuple[str, int]:
             digest.update(block)
             size += len(block)
     return digest.hexdigest(), size
-
-
-def _open_text(path: Path):
-    with open(path, "rb") as fh:
-        magic = fh.read(2)
-    if magic == b"\x1f\x8b":
-        return gzip.open(path, "rt", encoding="utf-8", errors="replace", newline="")
-    return open(path, encoding="utf-8", errors="replace", newline="")
-
-
-def _raw_lines(path: Path, rows: set[int]) -> dict[int, str]:
-    """The raw text of the given 1-based physical lines of a (possibly gzipped) file."""
-    found: dict[int, str] = {}
-    if not rows:
-        return found
-    last = max(rows)
-    try:
-        with _open_text(path) as fh:
-            for number, line in enumerate(fh, start=1):
-                if number in rows:
-                    found[number] = line.rstrip("\r\n")
-                if number >= last:
-                    break
-    except (OSError, EOFError):
-        pass
-    return found
 
 
 def _const(value: str, n: int, *, dictionary: bool = False) -> pa.Array:
@@ -383,6 +359,7 @@ def _compact(chunk: Chunk, inverted: frozenset[str] = frozenset()) -> dict:
         "rows_read": chunk.rows_read,
         "rows_joined": getattr(chunk, "rows_joined", 0),
         "rows_skipped": getattr(chunk, "rows_skipped", 0),
+        "rows_held": getattr(chunk, "rows_held", 0),
         "rejects": chunk.rejects,
         "cols": None,
         "sid_codes": None,
@@ -774,6 +751,7 @@ class _Ingest:
         report.rows_accepted += info["rows_joined"]
         report.rows_joined += info["rows_joined"]
         report.rows_skipped += info.get("rows_skipped", 0)
+        report.rows_held += info.get("rows_held", 0)
         if len(info["rejects"]):
             state.rejects.append(info["rejects"])
             report.rows_quarantined += len(info["rejects"])
@@ -889,7 +867,7 @@ class _Ingest:
         self.evict_indexes()
         frames = list(state.rejects)
         if state.conflict_rows:
-            raw = _raw_lines(state.path, set(state.conflict_rows))
+            raw = raw_lines(state.path, set(state.conflict_rows))
             frames.append(
                 pd.DataFrame(
                     {
@@ -1057,7 +1035,6 @@ class _Ingest:
 
     def run(self) -> IngestReport:
         t0 = time.perf_counter()
-        from mpvbench.ingest.detect import detect_format
 
         files, reports = self.candidates()
         self.load_systems_config()
@@ -1081,7 +1058,7 @@ class _Ingest:
         planned: list[FileReport | _FileState] = []
         for i, path in enumerate(files):
             rel = _display(path.relative_to(self.root))
-            planned.append(self._plan(i, path, rel, done, seen_this_run, detect_format))
+            planned.append(self._plan(i, path, rel, done, seen_this_run))
         jobs = [p for p in planned if isinstance(p, _FileState)]
         for job in jobs:
             job.ctx = self.context(job)
@@ -1165,7 +1142,7 @@ class _Ingest:
             self._ingest_row(path, sha, size, None, report)
         return report
 
-    def _plan(self, i, path, rel, done, seen_this_run, detect_format) -> FileReport | _FileState:
+    def _plan(self, i, path, rel, done, seen_this_run) -> FileReport | _FileState:
         """Classify one file: a final report (skipped, already ingested, metadata, failed) or a
         file to read."""
         try:
@@ -1174,26 +1151,14 @@ class _Ingest:
             return FileReport(rel, None, "failed", message=f"cannot read: {exc.strerror or exc}")
         if path.name.lower() in IGNORED_NAMES:
             return self._skip(path, rel, sha, size, "not a data file (documentation or answer key)")
-        try:
-            fmt = detect_format(path)
-        except (OSError, EOFError, UnicodeError, ValueError, RecursionError) as exc:
-            fmt = None
-            detect_error = f"{type(exc).__name__}: {exc}"[:200]
-        else:
-            detect_error = None
+        fmt, detect_error = explain_format(path)
+        note = None
         if fmt == "systems-toml" or path.name == "systems.toml":
             fmt = "systems-toml"
         elif self.forced_format and fmt not in METADATA_FORMATS:
             fmt = self.forced_format
         elif self.systems_config is not None:
-            sid = self.systems_config.match_file(rel)
-            forced = (self.systems_config.systems.get(sid) or {}).get("format") if sid else None
-            if forced is None and sid is None and fmt not in METADATA_FORMATS:
-                parts = Path(rel).parts
-                if len(parts) > 1:  # the folder convention raw/<system_id>/...
-                    forced = (self.systems_config.systems.get(parts[0]) or {}).get("format")
-            if forced:
-                fmt = forced
+            fmt, _, note = resolve_format(path, rel, self.systems_config, fmt)
         if fmt in METADATA_FORMATS:
             if fmt == "mpvbench-metadata":
                 self.metadata_files.append(path)
@@ -1208,7 +1173,7 @@ class _Ingest:
             reason = _not_data_reason(path)
             if reason is not None:
                 return self._skip(path, rel, sha, size, reason)
-            msg = "not a supported format" + (f" ({detect_error})" if detect_error else "")
+            msg = "not a supported format" + (f": {detect_error}" if detect_error else "")
             msg += "; see docs/formats.md, or map its columns in systems.toml (generic-csv)"
             report = FileReport(rel, None, "failed", message=msg)
             self._ingest_row(path, sha, size, None, report)
@@ -1223,7 +1188,7 @@ class _Ingest:
             )
         seen_this_run[sha] = rel
         state = _FileState(index=i, path=path.resolve(), rel=rel, fmt=fmt)
-        state.report = FileReport(rel, fmt, "ingested")
+        state.report = FileReport(rel, fmt, "ingested", message=note)
         state.sha, state.size, state.raw_path = sha, size, path
         return state
 
@@ -1263,11 +1228,21 @@ class _Ingest:
         except OSError as exc:
             raise StoreWriteError(self.root_store, exc) from exc
         state.report.system_ids = sorted(state.systems)
+        if state.report.rows_held:
+            held = (
+                "its last line is unterminated (the file is still being written): held back, "
+                "and the file is read again by the next ingest"
+            )
+            state.report.message = (
+                f"{state.report.message}; {held}" if state.report.message else held
+            )
         self._ingest_row(path, state.sha, state.size, fmt, state.report)
         return state.report
 
     def _ingest_row(self, path: Path, sha: str, size: int, fmt: str | None, report: FileReport):
         status = {"failed": "failed", "skipped": "skipped"}.get(report.status, "ok")
+        if status == "ok" and report.rows_held:
+            status = "partial"  # not done under its sha256: read again next time
         self.ingest_rows.append(
             {
                 "ingest_id": self.ingest_id,

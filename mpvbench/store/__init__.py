@@ -397,7 +397,7 @@ class Store:
             LEFT JOIN r ON r.ingest_id = i.ingest_id AND r.source_file = i.path
             LEFT JOIN q ON q.ingest_id = i.ingest_id AND q.source_file = i.path
             LEFT JOIN d ON d.ingest_id = i.ingest_id AND d.source_file = i.path
-            WHERE i.status = 'ok'
+            WHERE i.status IN ('ok', 'partial')
             """
         )
         for row in acc.itertuples():

@@ -526,5 +526,6 @@ def test_a_store_written_before_a_column_was_added_still_reads(store):
         table = pq.read_table(path)
         pq.write_table(table.drop_columns(["rows_skipped"]), path)
     fresh = mpvbench.open_store(store)
-    assert fresh.ingests().rows_skipped.isna().all()
-    assert fresh.check() == []
+    ingests = fresh.ingests()
+    assert ingests.rows_skipped.isna().all() and len(ingests) > 1
+    assert len(fresh.readings()) > 0

@@ -232,3 +232,39 @@ def test_empty_views_have_the_table_schemas(tmp_path):
     store = mpvbench.open_store(tmp_path / "empty")
     assert list(store.readings().columns) == mpvbench._schema.READINGS.names
     assert store.systems().empty and store.check() == []
+
+
+def _gen2_line(k: int, watts: float) -> str:
+    return json.dumps(
+        {
+            "id": k,
+            "src": "shellyplus1pm-aabbccddeeff",
+            "result": {"id": 0, "apower": watts, "aenergy": {"total": 1000.0 + k}},
+            "ts": 1717236000 + 10 * k,
+        }
+    )
+
+
+def test_a_file_still_being_written_is_read_again_when_complete(tmp_path):
+    """An unterminated last line is held back; the file is recorded as ``partial`` (not done
+    under its sha256), so the next ingest reads it again and finds the held line."""
+    raw = tmp_path / "raw" / "balcony"
+    raw.mkdir(parents=True)
+    log = raw / "switch.jsonl"
+    complete = "\n".join(_gen2_line(k, 100.0 + k) for k in range(3)) + "\n"
+    log.write_text(complete + _gen2_line(3, 103.0)[:40])  # the logger is mid-line
+    store = mpvbench.open_store(tmp_path / "store")
+    first = ingest(tmp_path / "raw", store=store, progress=False)
+    (f,) = [f for f in first.files if f.path == "balcony/switch.jsonl"]
+    assert f.status == "ingested" and f.rows_accepted == 3 and f.rows_held == 1
+    assert "held back" in f.message
+    assert store.ingests().set_index("path").loc[str(log.resolve()), "status"] == "partial"
+    assert store.check() == []
+    log.write_text(complete + _gen2_line(3, 103.0) + "\n")
+    second = ingest(tmp_path / "raw", store=store, progress=False)
+    (f,) = [f for f in second.files if f.path == "balcony/switch.jsonl"]
+    assert (f.status, f.rows_accepted, f.rows_duplicate, f.rows_held) == ("ingested", 1, 3, 0)
+    assert sorted(store.readings().p_w) == [100.0, 101.0, 102.0, 103.0]
+    assert store.check() == []
+    third = ingest(tmp_path / "raw", store=store, progress=False)
+    assert {f.status for f in third.files} == {"already_ingested"}
