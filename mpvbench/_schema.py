@@ -129,6 +129,23 @@ PROFILES = pa.schema(
     ]
 )
 
+#: One row per validation run and system/check: what was checked, found, and with which thresholds.
+VALIDATIONS = pa.schema(
+    [
+        pa.field("validation_id", pa.string(), nullable=False),
+        pa.field("started_at", UTC_TS, nullable=False),
+        pa.field("system_id", pa.string()),  # null for a table-level (schema) check
+        pa.field("check", pa.string(), nullable=False),  # outage, ..., or schema:<table>
+        pa.field("severity", pa.string(), nullable=False),  # error | warning
+        pa.field("n_readings", pa.int64(), nullable=False),  # readings (rows) checked
+        pa.field("n_flagged", pa.int64(), nullable=False),  # readings (rows) flagged
+        pa.field("share_flagged", pa.float64(), nullable=False),  # n_flagged / n_readings [0-1]
+        pa.field("n_periods", pa.int64(), nullable=False),  # merged flagged periods
+        pa.field("thresholds", pa.string()),  # JSON object of the thresholds used
+        pa.field("detail", pa.string()),
+    ]
+)
+
 #: Every table of the store, by name (the store's views carry these names and columns).
 TABLES: dict[str, pa.Schema] = {
     "readings": READINGS,
@@ -138,4 +155,5 @@ TABLES: dict[str, pa.Schema] = {
     "ingests": INGESTS,
     "flags": FLAGS,
     "profiles": PROFILES,
+    "validations": VALIDATIONS,
 }

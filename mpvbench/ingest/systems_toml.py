@@ -78,6 +78,7 @@ SYSTEM_KEYS: dict[str, tuple[type, ...]] = {
     "timezone": (str,),
     "coordinates_approximate": (bool,),
     "csv": (dict,),
+    "validate": (dict,),  # quality-check thresholds of this system (mpvbench validate)
 }
 #: Keys of a ``[systems.<id>.csv]`` table and their types.
 CSV_KEYS: dict[str, tuple[type, ...]] = {
@@ -181,8 +182,10 @@ def parse_systems_toml(
 
     where = _where(path)
     for key in doc:
-        if key not in ("sites", "systems"):
-            raise ConfigError(f"{where}: unknown top-level key '{key}' (allowed: sites, systems)")
+        if key not in ("sites", "systems", "validate"):
+            raise ConfigError(
+                f"{where}: unknown top-level key '{key}' (allowed: sites, systems, validate)"
+            )
     sites_raw = doc.get("sites", {})
     systems_raw = doc.get("systems", {})
     if not isinstance(sites_raw, dict) or not isinstance(systems_raw, dict):

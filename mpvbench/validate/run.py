@@ -1,0 +1,625 @@
+"""Validate a store: schema checks of every table, the quality checks of every system.
+
+>>> from mpvbench.validate import validate_store
+>>> report = validate_store("mpvbench-store")          # doctest: +SKIP
+>>> report.ok, report.systems["1a"]["checks"]["outage"]["n_flagged"]   # doctest: +SKIP
+
+The quality checks run one system at a time (one system's readings in memory), so the memory
+needed grows with the longest system, not the store. Their masks become the ``flags`` table
+(merged intervals of each mask, ``severity`` = ``warning``) and one ``validations`` row per
+system and check; both are written through the store's transaction API, and a re-run replaces
+the previous run's flags.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import secrets
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from mpvbench import _schema
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+from mpvbench.errors import ConfigError, StoreError
+from mpvbench.validate import checks as C
+from mpvbench.validate.schemas import SCHEMAS, Failure, arrow_to_pandas, validate_frame
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["ValidationReport", "validate_store", "check_schemas", "validate_system", "load_config"]
+
+#: rows read at a time when a large file's schema is checked
+SCHEMA_BATCH_ROWS = 1_000_000
+#: flagged readings shown per system and check
+N_EXAMPLES = 3
+#: periods kept per system and check in the report (the flags table has all)
+N_PERIODS_REPORTED = 20
+#: resolution of the same-site comparisons (production, temperature, clock reference) [s]
+SITE_BUCKET_S = 300
+
+_READING_COLUMNS = ["ts", "p_w", "temp_c", "interval_s", "source_file", "source_row"]
+
+
+@dataclass
+class ValidationReport:
+    """What a validation run found.
+
+    Attributes
+    ----------
+    validation_id : str
+    started_at : pandas.Timestamp
+    schema_errors : list of dict
+        One per failed check: table, file, column, check, n_rows, rows, values, message.
+    tables : dict
+        Per table: files and rows checked.
+    systems : dict
+        Per system: ``n_readings``, ``checks`` (per check: ``n_flagged``, ``share``,
+        ``n_periods``, ``periods``, ``examples``, ``detail``) and ``notes``.
+    flags : pandas.DataFrame
+        The flags written (columns of ``mpvbench._schema.FLAGS``).
+    thresholds : dict
+        The default thresholds used (per-system overrides in ``systems[...]['thresholds']``).
+    written : bool
+        Whether flags and validations were written to the store.
+    """
+
+    validation_id: str
+    started_at: pd.Timestamp
+    schema_errors: list[dict] = field(default_factory=list)
+    tables: dict[str, dict] = field(default_factory=dict)
+    systems: dict[str, dict] = field(default_factory=dict)
+    flags: pd.DataFrame | None = None
+    thresholds: dict = field(default_factory=dict)
+    written: bool = False
+
+    @property
+    def ok(self) -> bool:
+        """No schema error (data-quality findings are warnings)."""
+        return not self.schema_errors
+
+    def to_dict(self) -> dict:
+        return {
+            "validation_id": self.validation_id,
+            "started_at": self.started_at.isoformat(),
+            "ok": self.ok,
+            "schema": {"tables": self.tables, "errors": self.schema_errors},
+            "systems": self.systems,
+            "n_flags": 0 if self.flags is None else len(self.flags),
+            "written": self.written,
+            "thresholds": self.thresholds,
+        }
+
+
+# -- configuration -----------------------------------------------------------------------------
+
+
+def load_config(path: str | os.PathLike | None) -> tuple[dict, dict[str, dict]]:
+    """Threshold overrides from a TOML file: ``[validate]`` and ``[systems.<id>.validate]``.
+
+    A ``systems.toml`` works as it is. Returns (global overrides, per-system overrides).
+    """
+    if path is None:
+        return {}, {}
+    p = Path(path)
+    try:
+        doc = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise ConfigError(f"{p}: no such config file") from exc
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    glob = doc.get("validate", {})
+    if not isinstance(glob, dict):
+        raise ConfigError(f"{p}: [validate] must be a table")
+    per = {}
+    for sid, entry in (doc.get("systems") or {}).items():
+        if isinstance(entry, dict) and "validate" in entry:
+            if not isinstance(entry["validate"], dict):
+                raise ConfigError(f"{p}: [systems.{sid}.validate] must be a table")
+            per[str(sid)] = entry["validate"]
+    C.Thresholds.from_mapping(glob, where=str(p))  # fail early on unknown keys
+    for sid, values in per.items():
+        C.Thresholds.from_mapping(values, where=f"{p} [systems.{sid}.validate]")
+    return glob, per
+
+
+# -- schema checks -----------------------------------------------------------------------------
+
+
+def _arrow_type_ok(actual: pa.DataType, expected: pa.DataType) -> bool:
+    if pa.types.is_dictionary(actual):
+        actual = actual.value_type
+    if pa.types.is_large_string(actual):
+        actual = pa.string()
+    return actual == expected
+
+
+def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tuple[list, dict]:
+    """Schema checks of every committed file of every table (lazy: every failure reported).
+
+    Each file's Arrow schema is compared with :data:`mpvbench._schema.TABLES` (column names
+    and types), then its rows are validated with the table's pandera schema in batches of
+    :data:`SCHEMA_BATCH_ROWS`; keys that must be unique across files (readings: system and
+    time) are checked over the whole table with DuckDB.
+
+    Returns
+    -------
+    (errors, tables)
+        ``errors``: one dict per failure (table, file, column, check, n_rows, rows, values,
+        message); ``tables``: per table the files and rows checked.
+    """
+    errors: list[dict] = []
+    tables: dict[str, dict] = {}
+    manifest = store.manifest
+    for table, expected in _schema.TABLES.items():
+        if table != "systems" and table not in manifest:
+            continue
+        files = store.files(table)
+        info = {"files": len(files), "rows": 0}
+        tables[table] = info
+        seen = set()
+        for path in files:
+            if path in seen:
+                continue
+            seen.add(path)
+            rel = path.relative_to(store.path.resolve()).as_posix()
+            if progress:
+                progress(rel)
+            try:
+                pf = pq.ParquetFile(path)
+            except Exception as exc:  # noqa: BLE001 - any unreadable file is a finding
+                errors.append(_error(table, rel, "*", "readable", 1, (), (str(exc),)))
+                continue
+            actual = pf.schema_arrow
+            problems = False
+            for f in expected:
+                if f.name not in actual.names:
+                    errors.append(_error(table, rel, f.name, "column_in_file", 1, (), ("missing",)))
+                    problems = True
+                elif not _arrow_type_ok(actual.field(f.name).type, f.type):
+                    got = str(actual.field(f.name).type)
+                    errors.append(_error(table, rel, f.name, f"arrow_type {f.type}", 1, (), (got,)))
+                    problems = True
+            for name in actual.names:
+                if name not in expected.names:
+                    errors.append(_error(table, rel, name, "column_in_schema", 1, (), ("extra",)))
+            if problems:
+                continue
+            offset = 0
+            for batch in pf.iter_batches(batch_size=SCHEMA_BATCH_ROWS, columns=expected.names):
+                frame = arrow_to_pandas(pa.Table.from_batches([batch]))
+                for fail in validate_frame(table, frame, schema=SCHEMAS[table]):
+                    errors.append(_from_failure(fail, rel, offset))
+                offset += batch.num_rows
+            info["rows"] += offset
+    if tables.get("readings", {}).get("rows"):
+        dup = store.sql(
+            "SELECT system_id, ts, count(*) AS n FROM readings GROUP BY 1, 2 HAVING n > 1 "
+            "ORDER BY 1, 2 LIMIT 20"
+        )
+        if len(dup):
+            n = int(
+                store.sql(
+                    "SELECT count(*) AS n FROM (SELECT system_id, ts FROM readings "
+                    "GROUP BY 1, 2 HAVING count(*) > 1)"
+                ).n.iloc[0]
+            )
+            values = tuple(f"{r.system_id} {r.ts.isoformat()} x{r.n}" for r in dup.itertuples())
+            errors.append(
+                _error("readings", "*", "system_id, ts", "unique_across_files", n, (), values)
+            )
+    return errors, tables
+
+
+def _error(table, file, column, check, n_rows, rows, values) -> dict:
+    fail = Failure(table, column, check, n_rows, tuple(rows), tuple(values))
+    return {
+        "table": table,
+        "file": file,
+        "column": column,
+        "check": check,
+        "n_rows": n_rows,
+        "rows": list(rows),
+        "values": list(values),
+        "message": fail.describe(file),
+    }
+
+
+def _from_failure(fail: Failure, file: str, offset: int) -> dict:
+    rows = tuple(r + offset for r in fail.rows)
+    return _error(fail.table, file, fail.column, fail.check, fail.n_rows, rows, fail.values)
+
+
+# -- quality checks ----------------------------------------------------------------------------
+
+
+def _site_buckets(store) -> pd.DataFrame:
+    """Per system and 5-minute bucket: mean power and mean non-zero temperature."""
+    return store.sql(
+        f"""
+        SELECT system_id,
+               to_timestamp(floor(epoch(ts) / {SITE_BUCKET_S}) * {SITE_BUCKET_S}) AS bucket,
+               avg(p_w) AS p_w,
+               avg(CASE WHEN temp_c <> 0 THEN temp_c END) AS temp_c
+        FROM readings GROUP BY 1, 2 ORDER BY 1, 2
+        """
+    )
+
+
+def _merge_periods(
+    system_id: str, ts: pd.Series, mask: np.ndarray, check: str, detail: str, vid: str
+) -> pd.DataFrame:
+    starts, ends = C._runs(mask)
+    if len(starts) == 0:
+        return pd.DataFrame(columns=_schema.FLAGS.names)
+    t = pd.DatetimeIndex(ts)
+    return pd.DataFrame(
+        {
+            "system_id": system_id,
+            "start": t[starts],
+            "end": t[ends - 1],
+            "check": check,
+            "severity": "warning",
+            "detail": detail,
+            "n_readings": (ends - starts).astype(np.int64),
+            "validation_id": vid,
+        }
+    )
+
+
+def validate_system(
+    readings: pd.DataFrame,
+    system: C.SystemInfo,
+    th: C.Thresholds,
+    *,
+    site: pd.DataFrame | None = None,
+    ratings: dict[str, float] | None = None,
+) -> tuple[dict[str, np.ndarray], dict[str, str], dict]:
+    """Run every check on one system's readings.
+
+    Parameters
+    ----------
+    readings : pandas.DataFrame
+        The system's readings sorted by ``ts`` (columns of the readings table).
+    system : SystemInfo
+    th : Thresholds
+    site : pandas.DataFrame, optional
+        The other systems of the site: ``system_id``, ``bucket`` (5-minute UTC), ``p_w``,
+        ``temp_c`` (bucket means).
+    ratings : dict, optional
+        AC rating [W] of each of those systems.
+
+    Returns
+    -------
+    (masks, details, notes)
+        ``masks``: check name -> boolean array aligned to ``readings``; ``details``: check
+        name -> text; ``notes``: what the checks could not do or assumed.
+    """
+    readings = readings.reset_index(drop=True)
+    n = len(readings)
+    notes: dict[str, Any] = {}
+    t_mid = C._midpoints(readings)
+    sun = C.sun_data(t_mid, system)
+    if not system.located:
+        notes["sun"] = "no coordinates: daylight, outage, night and orientation checks skipped"
+    masks: dict[str, np.ndarray] = {}
+    details: dict[str, str] = {}
+
+    lead, trail = C.commissioning(readings, th)
+    masks["not_commissioned"] = lead.to_numpy()
+    details["not_commissioned"] = f"no reading above {th.production_min_p_w:g} W before this"
+    masks["decommissioned"] = trail.to_numpy()
+    details["decommissioned"] = f"no reading above {th.production_min_p_w:g} W after this"
+    explained = masks["not_commissioned"] | masks["decommissioned"]
+
+    site_producing = None
+    site_temp = None
+    reference = None
+    bucket = np.floor(C._epoch_s(readings["ts"]) / SITE_BUCKET_S) * SITE_BUCKET_S
+    if site is not None and len(site):
+        ratings = ratings or {}
+        site = site.copy()
+        site["t"] = C._epoch_s(site["bucket"])
+        share = site["system_id"].map(lambda s: ratings.get(s) or 600.0)
+        site["producing"] = site["p_w"] > th.site_producing_share * share
+        prod = site.groupby("t")["producing"].any()
+        site_producing = prod.reindex(bucket).fillna(False).to_numpy(dtype=bool)
+        temps = site.dropna(subset=["temp_c"])
+        counts = temps.groupby("t")["temp_c"].count()
+        med = temps.groupby("t")["temp_c"].median().where(counts >= 2)
+        site_temp = med.reindex(bucket).to_numpy(dtype=float)
+        ref = site.groupby("t")["p_w"].mean()
+        reference = pd.Series(
+            ref.to_numpy(),
+            index=pd.to_datetime(ref.index.to_numpy() + SITE_BUCKET_S / 2, unit="s", utc=True),
+        )
+        notes["same_site"] = sorted(site["system_id"].unique().tolist())
+
+    if system.located:
+        masks["outage"] = C.outage(
+            readings, sun, th, site_producing=site_producing, exclude=explained
+        ).to_numpy()
+        details["outage"] = (
+            f"p_w <= {th.outage_max_p_w:g} W while clear-sky GHI > "
+            f"{th.outage_min_clearsky_ghi:g} W/m2 for >= {th.outage_min_duration_s / 3600:g} h "
+            f"(>= {th.outage_min_duration_site_s / 60:g} min while a same-site system produced)"
+        )
+        masks["night_production"] = C.night_production(readings, sun, th).to_numpy()
+        details["night_production"] = (
+            f"p_w > {th.night_min_p_w:g} W with the sun below {th.night_max_elevation_deg:g} deg"
+        )
+    masks["sensor_offline"] = C.sensor_offline(readings, th, site_median_c=site_temp).to_numpy()
+    details["sensor_offline"] = (
+        f"temp_c exactly 0.0 for >= {th.sensor_zero_min_run} readings, or > "
+        f"{th.sensor_site_max_diff_k:g} K from the site's other plugs"
+    )
+    masks["stuck"] = C.stuck(readings, th).to_numpy()
+    details["stuck"] = (
+        f"p_w > {th.stuck_min_p_w:g} W unchanged (to {th.stuck_decimals} decimals) for >= "
+        f"{th.stuck_min_duration_s / 60:g} min"
+    )
+    masks["spike"] = C.spike(readings, system, th).to_numpy()
+    details["spike"] = (
+        f"p_w > {th.spike_rating_factor:g} x inverter rating"
+        + (f" ({system.ac_power_w:g} W)" if system.ac_power_w else " (no rating: skipped)")
+        + f" and > {th.spike_jump_share:g} x rating above its neighbours"
+    )
+    masks["negative_power"] = C.negative_power(readings, th).to_numpy()
+    details["negative_power"] = f"p_w < {th.negative_min_p_w:g} W"
+    irregular, duplicate, stamp_info = C.stamp_checks(readings, th)
+    masks["irregular_stamps"] = irregular.to_numpy()
+    masks["duplicate_stamps"] = duplicate.to_numpy()
+    step = stamp_info.get("step_s", float("nan"))
+    details["irregular_stamps"] = (
+        f"stamp off the logger's {step:g} s schedule by > {th.irregular_max_phase_share:g} step"
+    )
+    details["duplicate_stamps"] = (
+        f"stamp < {th.duplicate_max_step_share:g} x {step:g} s after the previous one"
+    )
+    if stamp_info.get("event_driven"):
+        notes["irregular_stamps"] = (
+            f"{stamp_info['irregular_share']:.0%} of the stamps are off any schedule: the "
+            "logger records on events, so irregular stamps are not flagged"
+        )
+    masks["dst_gap"] = C.dst_gap(readings, system, th).to_numpy()
+    details["dst_gap"] = f"one-hour gap or repeated hour at a DST change of {system.timezone}"
+    masks["clock_jump"] = C.clock_jump(readings, sun, th, reference=reference).to_numpy()
+    details["clock_jump"] = (
+        "whole-hour forward jump (or backward step) in file order; the power fits "
+        + ("the same-site systems" if reference is not None else "the clear-sky shape")
+        + " better shifted back"
+    )
+    # metadata against data: system-level findings (the period spans the system's readings)
+    suspect = masks["spike"] | explained | masks.get("outage", np.zeros(n, bool))
+    bad, text, peak = C.rating_mismatch(readings, system, th, exclude=masks["spike"])
+    notes["observed_peak_w"] = peak
+    masks["rating_mismatch"] = np.full(n, bad)
+    details["rating_mismatch"] = text + " (metadata finding; the readings are not in doubt)"
+    est = C.estimate_orientation(readings, system, th, exclude=suspect) if system.located else None
+    bad, text = C.orientation_mismatch(est, system, th)
+    notes["orientation"] = est
+    masks["orientation_mismatch"] = np.full(n, bad)
+    details["orientation_mismatch"] = text + " (metadata finding; the readings are not in doubt)"
+    return masks, details, notes
+
+
+def _examples(readings: pd.DataFrame, mask: np.ndarray) -> list[dict]:
+    idx = np.flatnonzero(mask)[:N_EXAMPLES]
+    out = []
+    for i in idx:
+        row = readings.iloc[int(i)]
+        ex = {"ts": pd.Timestamp(row["ts"]).isoformat(), "p_w": float(row["p_w"])}
+        if "temp_c" in readings and pd.notna(row["temp_c"]):
+            ex["temp_c"] = float(row["temp_c"])
+        out.append(ex)
+    return out
+
+
+def _new_id(started: pd.Timestamp) -> str:
+    return f"{started:%Y%m%dT%H%M%SZ}-{os.getpid()}-{secrets.token_hex(3)}"
+
+
+def validate_store(
+    store,
+    *,
+    system_ids: Sequence[str] | str | None = None,
+    config: str | os.PathLike | None = None,
+    thresholds: dict | None = None,
+    write: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> ValidationReport:
+    """Schema checks of every table and quality checks of every system; flags written.
+
+    Parameters
+    ----------
+    store : Store or path
+        The store (``mpvbench.open_store``) or its folder.
+    system_ids : str or sequence of str, optional
+        Only these systems (flags of the other systems are kept).
+    config : path, optional
+        TOML file with threshold overrides (``[validate]``, ``[systems.<id>.validate]``).
+    thresholds : dict, optional
+        Further overrides of the global thresholds (name -> number).
+    write : bool, default True
+        Write the flags and validations into the store (skipped, and said so, when the
+        schema checks found errors: flags over invalid tables would mislead).
+    progress : callable, optional
+        Called with a short label before each file or system.
+
+    Returns
+    -------
+    ValidationReport
+    """
+    from mpvbench.store import Store, open_store
+
+    if not isinstance(store, Store):
+        store = open_store(store)
+    if not store.path.is_dir():
+        raise StoreError(f"{store.path}: no store here (run `mpvbench ingest` first)")
+    started = pd.Timestamp.now(tz="UTC").floor("us")
+    vid = _new_id(started)
+    glob, per = load_config(config)
+    glob = {**glob, **(thresholds or {})}
+    base = C.Thresholds.from_mapping(glob, where="thresholds")
+    report = ValidationReport(vid, started, thresholds=base.as_dict())
+
+    report.schema_errors, report.tables = check_schemas(store, progress=progress)
+
+    systems = store.systems()
+    if isinstance(system_ids, str):
+        system_ids = [system_ids]
+    known = set(systems["system_id"]) | set(
+        store.sql("SELECT DISTINCT system_id FROM readings")["system_id"]
+    )
+    if system_ids is not None:
+        unknown = [s for s in system_ids if s not in known]
+        if unknown:
+            raise ConfigError(
+                f"unknown system {', '.join(unknown)}; the store has {', '.join(sorted(known))}"
+            )
+    targets = sorted(system_ids if system_ids is not None else known)
+    info = {
+        row["system_id"]: C.SystemInfo.from_row(row) for row in systems.to_dict(orient="records")
+    }
+    buckets = _site_buckets(store) if targets else None
+    ratings = {sid: s.ac_power_w for sid, s in info.items()}
+
+    flag_frames = []
+    val_rows = []
+    for sid in targets:
+        if progress:
+            progress(sid)
+        system = info.get(sid, C.SystemInfo(sid))
+        th = base.updated(per.get(sid, {}), where=f"[systems.{sid}.validate]")
+        readings = store.readings(system_ids=[sid], columns=["system_id", *_READING_COLUMNS])
+        same_site = None
+        if system.site is not None and buckets is not None:
+            others = [o for o, s in info.items() if s.site == system.site and o != sid]
+            same_site = buckets[buckets["system_id"].isin(others)]
+        masks, details, notes = validate_system(
+            readings, system, th, site=same_site, ratings=ratings
+        )
+        n = len(readings)
+        entry = {"n_readings": n, "checks": {}, "notes": _jsonable(notes)}
+        if th != base:
+            entry["thresholds"] = {k: v for k, v in th.as_dict().items() if base.as_dict()[k] != v}
+        for check in C.CHECKS:
+            if check not in masks:
+                entry["checks"][check] = {"skipped": True, "detail": notes.get("sun", "")}
+                continue
+            mask = masks[check]
+            periods = _merge_periods(sid, readings["ts"], mask, check, details[check], vid)
+            flag_frames.append(periods)
+            k = int(mask.sum())
+            entry["checks"][check] = {
+                "n_flagged": k,
+                "share": k / n if n else 0.0,
+                "n_periods": len(periods),
+                "periods": [
+                    {
+                        "start": r.start.isoformat(),
+                        "end": r.end.isoformat(),
+                        "n_readings": int(r.n_readings),
+                    }
+                    for r in periods.head(N_PERIODS_REPORTED).itertuples()
+                ],
+                "examples": _examples(readings, mask),
+                "detail": details[check],
+            }
+            val_rows.append(
+                {
+                    "validation_id": vid,
+                    "started_at": started,
+                    "system_id": sid,
+                    "check": check,
+                    "severity": "warning",
+                    "n_readings": n,
+                    "n_flagged": k,
+                    "share_flagged": k / n if n else 0.0,
+                    "n_periods": len(periods),
+                    "thresholds": json.dumps(th.as_dict(), sort_keys=True),
+                    "detail": details[check],
+                }
+            )
+        report.systems[sid] = entry
+        del readings, masks
+    for table, tinfo in report.tables.items():
+        errs = [e for e in report.schema_errors if e["table"] == table]
+        val_rows.append(
+            {
+                "validation_id": vid,
+                "started_at": started,
+                "system_id": None,
+                "check": f"schema:{table}",
+                "severity": "error",
+                "n_readings": int(tinfo["rows"]),
+                "n_flagged": int(min(sum(e["n_rows"] for e in errs), tinfo["rows"])),
+                "share_flagged": 0.0,
+                "n_periods": 0,
+                "thresholds": None,
+                "detail": "; ".join(e["message"] for e in errs[:5]) or "ok",
+            }
+        )
+        row = val_rows[-1]
+        row["share_flagged"] = row["n_flagged"] / row["n_readings"] if row["n_readings"] else 0.0
+    frames = [f for f in flag_frames if len(f)]
+    flags = (
+        pd.concat(frames, ignore_index=True)
+        if frames
+        else pd.DataFrame({c: pd.Series(dtype=object) for c in _schema.FLAGS.names})
+    )
+    report.flags = flags
+    if write:
+        if report.schema_errors:
+            logger.warning("schema errors: flags and validations not written")
+        else:
+            _write(store, flags, pd.DataFrame(val_rows), targets if system_ids else None)
+            report.written = True
+    return report
+
+
+def _to_table(frame: pd.DataFrame, schema: pa.Schema) -> pa.Table:
+    frame = frame.reindex(columns=schema.names)
+    return pa.Table.from_pandas(frame, schema=schema, preserve_index=False)
+
+
+def _write(store, flags: pd.DataFrame, validations: pd.DataFrame, only: list | None) -> None:
+    """Replace the flags (of ``only`` systems, or all) and append the validation rows."""
+    if not hasattr(store, "transaction"):
+        raise StoreError("this store has no transaction API; cannot write flags")
+    with store.transaction(lock_timeout=600.0) as tx:
+        if only is not None:
+            old = store.table("flags") if "flags" in store.manifest else None
+            if old is not None and len(old):
+                kept = old[~old["system_id"].isin(only)]
+                flags = pd.concat([kept, flags], ignore_index=True) if len(kept) else flags
+        flags = flags.sort_values(["system_id", "check", "start"], kind="stable")
+        tx.replace("flags", _to_table(flags, _schema.FLAGS))
+        tx.append("validations", _to_table(validations, _schema.VALIDATIONS))
+        tx.commit()
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return None if not np.isfinite(x) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, pd.Timestamp):
+        return x.isoformat()
+    return x
