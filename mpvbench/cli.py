@@ -21,6 +21,7 @@ _COMMANDS = {
     "ingest": "mpvbench.ingest.cli:ingest_command",
     "query": "mpvbench.store.cli:query_command",
     "simulate": "mpvbench.simulate.cli:simulate_command",
+    "validate": "mpvbench.validate.cli:validate_command",
 }
 
 

@@ -14,6 +14,7 @@ import tomli_w
 from mpvbench import __version__
 from mpvbench.errors import ConfigError
 from mpvbench.sample import _formats as F
+from mpvbench.sample import _quality as Q
 from mpvbench.sample._fleet import SITES, SYSTEMS, Site, SystemSpec
 from mpvbench.sample._lines import Fault, FaultLog, Line, LineFile, write_bytes
 from mpvbench.sample._metadata import file_stem, site_markdown, system_markdown
@@ -102,6 +103,7 @@ class _Ctx:
     day_starts: np.ndarray  # index of the first step of each local day (+ end)
     dst_utc: list[float]  # UTC epochs of DST changes in the period
     device_ids: list[str] = field(default_factory=list)
+    qrng: np.random.Generator | None = None  # stream of the data-quality faults (_quality)
 
     def take_day(self, *, prefer: tuple[str, ...] = ()) -> int:
         for d in self.fault_days:
@@ -236,6 +238,10 @@ def _write_mystrom_json(ctx: _Ctx) -> list[LineFile]:
     sid = ctx.spec.system_id
     idx = ctx.sample_index(1)
     t = ctx.epoch[idx] + ctx.rng.integers(0, 3, len(idx))  # poll jitter, whole seconds
+    t = np.asarray(t, dtype=float)
+    fid_dup, dup_t = Q.duplicate_stamps(ctx, f"{sid}/", ctx.qrng, t)
+    Q.commissioned(ctx, f"{sid}/")
+    fid_neg, n0, n1 = Q.negative(ctx, f"{sid}/", ctx.qrng)
     p = ctx.measured(2)
     ws = ctx.truth.p_ac_w * (1.0 + 0.002 * ctx.rng.standard_normal(len(p)))
     ws = np.where(p > 0, np.clip(ws, 0.0, None), p)
@@ -269,6 +275,8 @@ def _write_mystrom_json(ctx: _Ctx) -> list[LineFile]:
             },
         )
         lf = LineFile(rel, sid, compress=rel.endswith(".gz"), lines=_lines(r, tt[keep]))
+        lf.tag_window(n0, n1, fid_neg)
+        Q.tag_stamps(lf, fid_dup, dup_t)
         if j == 0:
             _corrupt(
                 ctx,
@@ -304,11 +312,14 @@ def _write_mystrom_csv(ctx: _Ctx) -> list[LineFile]:
     t = ctx.epoch[idx].astype(float)
     keep = np.ones(len(idx), dtype=bool)
     _standard_drops(ctx, rel, t, keep)
+    fid_night, g0, g1 = Q.night(ctx, rel, ctx.qrng)
+    gaps = Q.dst_gap(ctx, rel, t, keep)
     p = ctx.measured(2)
     ws = np.where(
         p > 0, np.clip(ctx.truth.p_ac_w * (1 + 0.002 * ctx.rng.standard_normal(len(p))), 0, None), p
     )
     temp = ctx.truth.temp_plug_c + 4.0
+    fid_temp, s0, s1 = Q.sensor_offline(ctx, rel, ctx.qrng, temp)
     p_s, ws_s = p[idx].copy(), ws[idx].copy()
     # stuck value: the meter freezes its power reading for hours (temperature still updates)
     d = ctx.take_day(prefer=("clear", "mixed"))
@@ -339,6 +350,10 @@ def _write_mystrom_csv(ctx: _Ctx) -> list[LineFile]:
     )
     lf = LineFile(rel, sid, header=F.MYSTROM_CSV_HEADER, lines=_lines(r, t[keep]))
     lf.tag_window(t0, t1, fid_stuck)
+    lf.tag_window(g0, g1, fid_night)
+    lf.tag_window(s0, s1, fid_temp)
+    for fid_gap, t_gap in gaps:
+        Q.tag_gap(lf, fid_gap, t_gap)
     _corrupt(
         ctx,
         lf,
@@ -372,9 +387,11 @@ def _write_shelly_gen1(ctx: _Ctx) -> list[LineFile]:
     sid = ctx.spec.system_id
     rel = f"{sid}/shelly-gen1-status.jsonl"
     idx = ctx.sample_index(0)
-    t = ctx.epoch[idx].astype(float) + 7.0
+    t = np.asarray(ctx.epoch[idx], dtype=float) + 7.0
     keep = np.ones(len(idx), dtype=bool)
     _standard_drops(ctx, rel, t, keep)
+    spiked = Q.spikes(ctx, rel, ctx.qrng)
+    fid_irr, r0, r1 = Q.irregular(ctx, rel, ctx.qrng, t)
     p = ctx.measured(2)
     e_cum = ctx.e_cum_wh() + float(ctx.rng.uniform(2e4, 9e4))  # lifetime counter [Wh]
     _, counters = _minute_energy(ctx, idx, e_cum, 60.0)  # watt-minutes
@@ -397,6 +414,9 @@ def _write_shelly_gen1(ctx: _Ctx) -> list[LineFile]:
         },
     )
     lf = LineFile(rel, sid, lines=_lines(r, t_k))
+    for fid_spike, (w0, w1) in spiked:
+        lf.tag_window(w0, w1, fid_spike)
+    lf.tag_window(r0, r1, fid_irr)
     ctx.device_ids = [mac]
     _dst_faults(ctx, lf, "meters[0].timestamp")
     _corrupt(
@@ -494,6 +514,7 @@ def _write_tasmota(ctx: _Ctx) -> list[LineFile]:
     t = ctx.epoch[idx].astype(float)
     keep = np.ones(len(idx), dtype=bool)
     _standard_drops(ctx, rel, t, keep)
+    Q.decommissioned(ctx, rel)
     p = np.round(ctx.measured(0))
     e_cum = ctx.e_cum_wh()
     e0_kwh = float(np.round(ctx.rng.uniform(80.0, 400.0), 3))
@@ -880,6 +901,7 @@ def generate(out_dir, *, seed: int, start: str, days: int, overwrite: bool) -> S
                 [int(d) for d in frng.permutation(eligible)], day_starts, dst[spec.site],
             )
         )  # fmt: skip
+        ctxs[-1].qrng = np.random.default_rng([seed, 3, j])
 
     counts: dict[str, dict] = {}
     files_of: dict[str, list[str]] = {}
@@ -920,7 +942,9 @@ def generate(out_dir, *, seed: int, start: str, days: int, overwrite: bool) -> S
             has_lines=False,
         )
     )
-    write_bytes(out / "systems.toml", tomli_w.dumps(_systems_toml(ctxs)).encode())
+    toml_doc = _systems_toml(ctxs)
+    Q.metadata_faults(log, toml_doc)
+    write_bytes(out / "systems.toml", tomli_w.dumps(toml_doc).encode())
 
     # answer key
     t_start, t_end = float(ctxs[0].epoch[0]), float(ctxs[0].epoch[-1] + STEP_S)

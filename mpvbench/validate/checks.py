@@ -596,6 +596,12 @@ def clock_jump(
     """Segments whose clock ran whole hours off: backward steps in file order, or a forward jump
     of whole hours after which the power fits a reference better when shifted back.
 
+    The forward jump is confirmed when the segment's power correlates better with the
+    reference shifted back by the jump (by :data:`CLOCK_JUMP_MIN_GAIN`), or, for loggers of
+    60 s or less whose jump is whole hours to a quarter step (a logger outage is not), unless
+    the shifted reference fits clearly worse. A clipped segment (flat at the rating) carries no
+    shape, so the second rule is what finds it.
+
     Parameters
     ----------
     reference : pandas.Series, optional
@@ -645,7 +651,7 @@ def clock_jump(
             continue
         ts_seg = t[seg]
         if reference is not None and len(reference):
-            ref_index = reference.index.asi8.astype(float) / 1e9
+            ref_index = _epoch_s(reference.index)
             ref_now = np.interp(ts_seg, ref_index, reference.to_numpy(), left=np.nan, right=np.nan)
             ref_back = np.interp(
                 ts_seg - shift, ref_index, reference.to_numpy(), left=np.nan, right=np.nan
@@ -655,9 +661,10 @@ def clock_jump(
             ref_now = ghi[seg]
             ref_back = np.interp(ts_seg - shift, t, ghi)
         c_now, c_back = _corr(p[seg], ref_now), _corr(p[seg], ref_back)
-        if np.isfinite(c_back) and (
-            not np.isfinite(c_now) or c_back - c_now >= th.clock_jump_min_gain
-        ):
+        gain = c_back - c_now if np.isfinite(c_back) and np.isfinite(c_now) else float("nan")
+        # a gap of whole hours to a quarter step is itself evidence for a jittered logger
+        exact = step <= 60.0 and abs(dtf[k] - step - shift) <= 0.25 * step
+        if gain >= th.clock_jump_min_gain or (exact and not gain <= -th.clock_jump_min_gain):
             out[seg] = True
     return _series(out, readings)
 

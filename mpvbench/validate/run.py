@@ -335,7 +335,7 @@ def validate_system(
         share = site["system_id"].map(lambda s: ratings.get(s) or 600.0)
         site["producing"] = site["p_w"] > th.site_producing_share * share
         prod = site.groupby("t")["producing"].any()
-        site_producing = prod.reindex(bucket).fillna(False).to_numpy(dtype=bool)
+        site_producing = prod.reindex(bucket, fill_value=False).to_numpy(dtype=bool)
         temps = site.dropna(subset=["temp_c"])
         counts = temps.groupby("t")["temp_c"].count()
         med = temps.groupby("t")["temp_c"].median().where(counts >= 2)
