@@ -89,22 +89,25 @@ def decommissioned(ctx: _Ctx, file: str) -> None:
 def _free_day(ctx: _Ctx, rng: np.random.Generator, *, avoid_clear: bool = True) -> int:
     days = [d for d in ctx.fault_days if not avoid_clear or ctx.weather.regimes[d] != "clear"]
     days = days or list(ctx.fault_days)
+    if not days:  # a short sample: share a day with another fault
+        return int(rng.integers(1, len(ctx.day_starts) - 2))
     d = int(days[int(rng.integers(len(days)))])
     ctx.fault_days.remove(d)
     return d
 
 
 def spikes(ctx: _Ctx, file: str, rng: np.random.Generator, k: int = 3) -> list[tuple]:
-    """``k`` one-sample spikes at SPIKE_FACTOR x the rating in daylight; returns windows."""
+    """``k`` one-sample spikes at SPIKE_FACTOR x the rating on one day; returns windows."""
     step = ctx.spec.sampling_s // STEP_S
     p = ctx.truth.p_ac_w
     windows = []
-    for _ in range(k):
-        d = _free_day(ctx, rng)
-        lo, hi = int(ctx.day_starts[d]), int(ctx.day_starts[d + 1])
-        day = np.arange(lo, hi)
-        bright = day[(p[day] > 50.0) & (day % step == 0)]
-        i = int(bright[int(rng.integers(len(bright)))])
+    d = _free_day(ctx, rng)
+    lo, hi = int(ctx.day_starts[d]), int(ctx.day_starts[d + 1])
+    day = np.arange(lo, hi)
+    bright = day[(p[day] > 50.0) & (day % step == 0)]
+    # spikes at least 10 samples apart, so that each has ordinary neighbours
+    picks = np.sort(rng.choice(bright[::10], size=k, replace=False))
+    for i in picks.tolist():
         p[i : i + step] = SPIKE_FACTOR * ctx.spec.ac_power_w
         t0 = float(np.asarray(ctx.epoch)[i])
         windows.append((t0, t0 + ctx.spec.sampling_s))

@@ -532,26 +532,37 @@ def validate_frame(
     try:
         schema.validate(frame, lazy=True)
     except pa.errors.SchemaErrors as exc:
-        return _failures(table, exc.failure_cases)
+        return _failures(table, exc.failure_cases, schema)
     return []
 
 
-def _failures(table: str, cases: pd.DataFrame) -> list[Failure]:
-    out = []
+#: the column a table-level check is about, by check name (for the report)
+_TABLE_CHECK_COLUMN = {
+    "ts_increasing_per_system_id": "ts",
+    "start_le_end": "start, end",
+    "share_is_flagged_over_checked": "share_flagged",
+}
+
+
+def _failures(table: str, cases: pd.DataFrame, schema: pa.DataFrameSchema) -> list[Failure]:
     cases = cases.copy()
-    cases["column"] = cases["column"].fillna("*").astype(str)
     cases["check"] = cases["check"].astype(str)
-    for (column, check), group in cases.groupby(["column", "check"], sort=True, dropna=False):
-        with_rows = group[group["index"].notna()]
-        if column == "*" and "unique" in check.lower():
-            # pandera reports the key columns of a non-unique row under the schema's name
-            pass
-        rows = tuple(int(r) for r in pd.unique(with_rows["index"])[:MAX_EXAMPLES])
-        values = tuple(
-            str(v) for v in with_rows["failure_case"].head(MAX_EXAMPLES).tolist()
-        ) or tuple(str(v) for v in group["failure_case"].head(MAX_EXAMPLES).tolist())
-        n = int(with_rows["index"].nunique()) if len(with_rows) else 1
-        if column == table:
-            column = "*"
-        out.append(Failure(table, column, check, n, rows, values))
+    cases["column"] = cases["column"].astype(object).where(cases["column"].notna(), "*")
+    frame_level = (cases["schema_context"] == "DataFrameSchema") & cases["index"].notna()
+    unique = ", ".join(schema.unique or []) if isinstance(schema.unique, list) else "*"
+    label = cases["check"].map(_TABLE_CHECK_COLUMN)
+    label = label.where(label.notna(), unique if unique else "*")
+    cases.loc[frame_level, "column"] = label[frame_level]
+    missing = cases["column"].astype(str) == (schema.name or table)
+    cases.loc[missing, "column"] = cases.loc[missing, "failure_case"].astype(str)
+    out = []
+    for (column, check), group in cases.groupby(["column", "check"], sort=True):
+        with_rows = group[group["index"].notna()].drop_duplicates("index")
+        rows = tuple(int(r) for r in with_rows["index"].head(MAX_EXAMPLES))
+        if len(with_rows):
+            values = tuple(str(v) for v in with_rows["failure_case"].head(MAX_EXAMPLES))
+        else:
+            values = tuple(str(v) for v in group["failure_case"].head(MAX_EXAMPLES))
+        n = int(len(with_rows)) if len(with_rows) else 1
+        out.append(Failure(table, str(column), check, n, rows, values))
     return out
