@@ -250,6 +250,10 @@ def _write_mystrom_json(ctx: _Ctx) -> list[LineFile]:
     names = {m: f"{sid}/mystrom-{m}.jsonl" for m in sorted(set(months.tolist()))}
     first = min(names)
     names[first] += ".gz"  # the older month was compressed by log rotation
+    for fid, t_fault in ((fid_dup, dup_t[0]), (fid_neg, n0)):
+        ctx.log.faults[fid].file = names[
+            pd.Timestamp(t_fault, unit="s", tz="UTC").strftime("%Y-%m")
+        ]
     keep_all = np.ones(len(idx), dtype=bool)
     for hours, dur, why in (
         ((8.0, 15.0), 60.0 * int(ctx.rng.integers(4, 25)), "minutes"),

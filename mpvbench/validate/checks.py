@@ -119,6 +119,9 @@ NIGHT_MIN_P_W = 5.0
 DUPLICATE_MAX_STEP_SHARE = 0.2
 #: a stamp off the logger's schedule by more than this share of the step is irregular [-]
 IRREGULAR_MAX_PHASE_SHARE = 0.2
+#: a logger with more stamps off its daily schedule than this share runs free (no fixed
+#: phase): its steps, not its phases, are compared with the typical step [-]
+IRREGULAR_FREE_RUNNING_SHARE = 0.05
 #: a logger with more irregular stamps than this share is event-driven: not flagged [-]
 IRREGULAR_NATIVE_SHARE = 0.5
 #: a gap of one hour +- this many steps at a DST change is a missing DST hour [-]
@@ -176,6 +179,7 @@ class Thresholds:
     night_min_p_w: float = NIGHT_MIN_P_W
     duplicate_max_step_share: float = DUPLICATE_MAX_STEP_SHARE
     irregular_max_phase_share: float = IRREGULAR_MAX_PHASE_SHARE
+    irregular_free_running_share: float = IRREGULAR_FREE_RUNNING_SHARE
     irregular_native_share: float = IRREGULAR_NATIVE_SHARE
     dst_tolerance_steps: float = DST_TOLERANCE_STEPS
     clock_jump_tolerance_steps: float = CLOCK_JUMP_TOLERANCE_STEPS
@@ -502,8 +506,11 @@ def stamp_checks(readings: pd.DataFrame, th: Thresholds) -> tuple[pd.Series, pd.
     step is a duplicated stamp. A reading whose phase on the logger's schedule (its stamp
     modulo the typical step) is more than :data:`IRREGULAR_MAX_PHASE_SHARE` x step away from
     the schedule's phase (the circular mean over about a day around it, so slow drift is not a
-    fault) is irregular. A logger with more than :data:`IRREGULAR_NATIVE_SHARE` irregular stamps
-    logs on events (Home Assistant): its stamps are not flagged, and ``info`` says so.
+    fault) is irregular. A logger with more than :data:`IRREGULAR_FREE_RUNNING_SHARE` such
+    stamps runs free (its phase wanders): a step shorter than 1.5 typical steps (longer ones
+    are gaps) that is more than that share away from the typical step is then irregular. A logger with more than :data:`IRREGULAR_NATIVE_SHARE` irregular stamps,
+    or with fewer than 1 - that share of its steps within 10 % of the typical step, logs on
+    events (Home Assistant): its stamps are not flagged, and ``info`` says so.
 
     Returns
     -------
@@ -528,7 +535,23 @@ def stamp_checks(readings: pd.DataFrame, th: Thresholds) -> tuple[pd.Series, pd.
     irregular = (dev > th.irregular_max_phase_share * step) & ~duplicate
     share = float(irregular.mean())
     info["irregular_share"] = share
-    if share > th.irregular_native_share:
+    if share > th.irregular_free_running_share:
+        # the phase wanders (each poll waits a step after the last one): judge the steps
+        steps = dt.copy()
+        steps[0] = step
+        # a longer step is a gap (after which a free-running logger has no phase to keep)
+        irregular = (
+            (np.abs(steps - step) > th.irregular_max_phase_share * step)
+            & (steps < 1.5 * step)
+            & ~duplicate
+        )
+        info["free_running"] = True
+        share = float(irregular.mean())
+        info["irregular_share"] = share
+    # an event-driven logger has no schedule: most steps differ from the typical one
+    on_schedule = float(np.mean(np.abs(dt[1:] - step) <= 0.1 * step))
+    info["on_schedule_share"] = on_schedule
+    if share > th.irregular_native_share or on_schedule < 1.0 - th.irregular_native_share:
         info["event_driven"] = True
         irregular = np.zeros(n, bool)
     return _series(irregular, readings), _series(duplicate, readings), info

@@ -186,7 +186,9 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
             problems = False
             for f in expected:
                 if f.name not in actual.names:
-                    errors.append(_error(table, rel, f.name, "column_in_file", 1, (), ("missing",)))
+                    errors.append(
+                        _error(table, rel, f.name, "missing_from_file", 1, (), ("missing",))
+                    )
                     problems = True
                 elif not _arrow_type_ok(actual.field(f.name).type, f.type):
                     got = str(actual.field(f.name).type)
@@ -194,7 +196,9 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
                     problems = True
             for name in actual.names:
                 if name not in expected.names:
-                    errors.append(_error(table, rel, name, "column_in_schema", 1, (), ("extra",)))
+                    errors.append(
+                        _error(table, rel, name, "not_in_schema", 1, (), ("extra column",))
+                    )
             if problems:
                 continue
             offset = 0

@@ -284,6 +284,9 @@ INGESTS = pa.DataFrameSchema(
         "rows_quarantined": _col("Int64", "Rows rejected to quarantine [-].", _COUNT),
         "rows_duplicate": _col("Int64", "Rows recorded as exact duplicates [-].", _COUNT),
         "rows_joined": _col("Int64", "Accepted rows joined onto another file's rows [-].", _COUNT),
+        "rows_skipped": _col(
+            "Int64", "Rows skipped as not-data by the reader's rule [-].", _COUNT, nullable=True
+        ),
         "status": _text("Outcome of the file.", isin=INGEST_STATUS),
         "message": _note("What happened, where not ok."),
         "started_at": _col(UTC_US, "Start of the ingest, tz-aware UTC."),

@@ -240,6 +240,10 @@ def test_line_faults_at_the_stated_lines(sample):
     assert seen == {
         "corrupt_line", "duplicate_line", "outage_zeros", "dropped_samples", "stuck_value",
         "clock_jump", "dst_change", "unavailable_state", "metadata_contradiction",
+        # data-quality faults for mpvbench validate (mpvbench/sample/_quality.py)
+        "not_commissioned", "decommissioned", "spike", "negative_power", "night_production",
+        "sensor_offline", "irregular_stamps", "duplicate_stamps", "dst_gap",
+        "orientation_mismatch", "rating_mismatch",
     }  # fmt: skip
 
 

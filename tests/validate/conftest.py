@@ -7,6 +7,7 @@ import json
 import pytest
 
 import mpvbench
+from mpvbench.ingest import ingest
 from mpvbench.sample import generate_sample
 
 #: the seed of the known-answer tests (any seed works; one is pinned so a failure replays)
@@ -20,6 +21,6 @@ def sample_store(tmp_path_factory):
     raw = base / "raw"
     generate_sample(raw, seed=SEED)
     store = mpvbench.open_store(base / "store")
-    store.ingest(raw)
+    ingest(raw, store=store, progress=False)
     key = json.loads((raw / "answer_key.json").read_text())
     return store, key, raw
