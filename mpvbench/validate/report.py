@@ -33,6 +33,8 @@ def format_table(report: ValidationReport) -> str:
     else:
         out.append("schemas: ok")
     out.append("")
+    if report.skipped:
+        out.append(report.skipped)
     header = (
         f"{'system':<12} {'check':<22} {'flagged':>9} {'share':>7} {'periods':>7}  first .. last"
     )

@@ -74,6 +74,8 @@ class ValidationReport:
         The default thresholds used (per-system overrides in ``systems[...]['thresholds']``).
     written : bool
         Whether flags and validations were written to the store.
+    skipped : str or None
+        Why the quality checks did not run (schema errors in readings or systems).
     """
 
     validation_id: str
@@ -84,6 +86,7 @@ class ValidationReport:
     flags: pd.DataFrame | None = None
     thresholds: dict = field(default_factory=dict)
     written: bool = False
+    skipped: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -99,6 +102,7 @@ class ValidationReport:
             "systems": self.systems,
             "n_flags": 0 if self.flags is None else len(self.flags),
             "written": self.written,
+            "skipped": self.skipped,
             "thresholds": self.thresholds,
         }
 
@@ -480,6 +484,14 @@ def validate_store(
     report = ValidationReport(vid, started, thresholds=base.as_dict())
 
     report.schema_errors, report.tables = check_schemas(store, progress=progress)
+    broken = sorted({e["table"] for e in report.schema_errors} & {"readings", "systems"})
+    if broken:
+        # checks over tables that fail their schema would report the damage as data quality
+        report.skipped = (
+            f"quality checks not run: the {' and '.join(broken)} table(s) fail their schema"
+        )
+        report.flags = pd.DataFrame(columns=_schema.FLAGS.names)
+        return report
 
     systems = store.systems()
     if isinstance(system_ids, str):

@@ -1,0 +1,137 @@
+"""``mpvbench validate`` as a user meets it: exit codes, the table, JSON, errors."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from click.testing import CliRunner
+
+import mpvbench
+from mpvbench.cli import cli
+
+
+def _run(*args):
+    return CliRunner().invoke(cli, ["validate", *args], catch_exceptions=False)
+
+
+@pytest.fixture
+def store_copy(sample_store, tmp_path):
+    """A copy of the sample store that a test may damage."""
+    store, key, _ = sample_store
+    dest = tmp_path / "store"
+    shutil.copytree(store.path, dest)
+    return mpvbench.open_store(dest), key
+
+
+def test_help_has_an_example():
+    result = CliRunner().invoke(cli, ["validate", "-h"])
+    assert result.exit_code == 0
+    assert "mpvbench validate --store" in result.output
+
+
+def test_warnings_exit_zero_with_a_table(store_copy):
+    store, _ = store_copy
+    result = _run("--store", str(store.path))
+    assert result.exit_code == 0, result.output
+    assert "schemas: ok" in result.output
+    assert "outage" in result.output and "written to the flags table" in result.output
+
+
+def test_json_is_one_object_with_every_system_and_check(store_copy):
+    store, key = store_copy
+    result = _run("--store", str(store.path), "--json")
+    assert result.exit_code == 0
+    doc = json.loads(result.stdout)
+    assert doc["ok"] is True and doc["written"] is True
+    assert set(doc["systems"]) == set(key["systems"])
+    entry = doc["systems"]["ka-shelly2"]["checks"]["outage"]
+    assert entry["n_flagged"] > 0 and entry["periods"][0]["start"] <= entry["periods"][0]["end"]
+    assert 0 < entry["share"] < 1 and entry["examples"]
+
+
+def test_one_system(store_copy):
+    store, _ = store_copy
+    _run("--store", str(store.path))
+    before = store.table("flags")
+    result = _run("--store", str(store.path), "--system", "ka-mystrom", "--json")
+    assert result.exit_code == 0
+    assert list(json.loads(result.stdout)["systems"]) == ["ka-mystrom"]
+    after = store.table("flags")
+    # the other systems' flags are kept
+    others = before[before.system_id != "ka-mystrom"]
+    assert len(after[after.system_id != "ka-mystrom"]) == len(others)
+
+
+def test_planted_schema_violation_exits_1_naming_table_column_rows(store_copy):
+    """Two impossible powers and one impossible temperature written into a stored file."""
+    store, _ = store_copy
+    path = next(p for p in store.files("readings") if "ka-mystrom" in str(p))
+    table = pq.read_table(path)
+    p_w = table.column("p_w").to_numpy().copy()
+    temp = table.column("temp_c").to_numpy(zero_copy_only=False).copy()
+    p_w[[3, 7]] = 5e6
+    temp[2] = 500.0
+    table = table.set_column(table.schema.get_field_index("p_w"), "p_w", pa.array(p_w))
+    i = table.schema.get_field_index("temp_c")
+    table = table.set_column(i, table.schema.field(i), pa.array(temp))
+    pq.write_table(table, path)
+    result = _run("--store", str(store.path))
+    assert result.exit_code == 1
+    rel = path.relative_to(store.path.resolve()).as_posix()
+    assert (
+        f"Error: table readings, column p_w: in_range(-10000.0, 10000.0) in {rel}; rows 3, 7"
+        in result.stderr
+    )
+    assert "Error: table readings, column temp_c: in_range(-50.0, 120.0)" in result.stderr
+    assert "rows 2: 500.0" in result.stderr
+    assert "Traceback" not in result.output
+    # the data-quality flags are not written over invalid tables
+    assert "not written" in result.stdout
+
+
+def test_a_file_with_a_wrong_column_type(store_copy):
+    store, _ = store_copy
+    path = store.files("systems")[0]
+    table = pq.read_table(path)
+    i = table.schema.get_field_index("tilt_deg")
+    text = pa.array([str(v) for v in table.column("tilt_deg").to_pylist()])
+    pq.write_table(table.set_column(i, "tilt_deg", text), path)
+    result = _run("--store", str(store.path), "--json")
+    assert result.exit_code == 1
+    errors = json.loads(result.stdout)["schema"]["errors"]
+    assert [(e["table"], e["column"], e["values"]) for e in errors] == [
+        ("systems", "tilt_deg", ["string"])
+    ]
+
+
+def test_bad_input_is_one_line(store_copy, tmp_path):
+    store, _ = store_copy
+    result = CliRunner().invoke(cli, ["validate", "--store", str(store.path), "--system", "nope"])
+    assert result.exit_code == 1
+    assert result.output.strip().startswith("Error: unknown system nope")
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[validate]\nstuck_minutes = 5\n")
+    result = CliRunner().invoke(cli, ["validate", "--store", str(store.path), "--config", str(cfg)])
+    assert result.exit_code == 1
+    assert "unknown validate threshold 'stuck_minutes'" in result.output
+    result = CliRunner().invoke(cli, ["validate", "--store", str(tmp_path / "none")])
+    assert result.exit_code == 1 and result.output.startswith("Error: ")
+
+
+def test_config_thresholds_change_the_findings(store_copy, tmp_path):
+    """A per-system override in a systems.toml-style file: a stuck run needs 6 h now."""
+    store, _ = store_copy
+    cfg = tmp_path / "systems.toml"
+    cfg.write_text("[systems.ka-mystrom.validate]\nstuck_min_duration_s = 21600\n")
+    doc = json.loads(_run("--store", str(store.path), "--config", str(cfg), "--json").stdout)
+    entry = doc["systems"]["ka-mystrom"]
+    assert entry["checks"]["stuck"]["n_flagged"] == 0
+    assert entry["thresholds"] == {"stuck_min_duration_s": 21600.0}
+    doc = json.loads(_run("--store", str(store.path), "--json").stdout)
+    assert doc["systems"]["ka-mystrom"]["checks"]["stuck"]["n_flagged"] > 0
+    assert np.isclose(doc["thresholds"]["stuck_min_duration_s"], 1800.0)
