@@ -639,7 +639,11 @@ def clock_jump(
     step = typical_step_s(t)
     tol = th.clock_jump_tolerance_steps * step
     p = readings["p_w"].to_numpy(dtype=float)
-    files = readings["source_file"].astype(str).to_numpy() if "source_file" in readings else None
+    files = None
+    if "source_file" in readings:
+        sf = readings["source_file"]
+        sf = sf if isinstance(sf.dtype, pd.CategoricalDtype) else sf.astype("category")
+        files = sf.cat.codes.to_numpy()
     rows = readings["source_row"].to_numpy(dtype=np.int64)
     order = np.lexsort((rows, files)) if files is not None else np.argsort(rows, kind="stable")
     tf = t[order]

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from mpvbench import _schema
@@ -423,6 +424,17 @@ def validate_system(
     return masks, details, notes
 
 
+def _system_readings(store, system_id: str) -> pd.DataFrame:
+    """One system's readings sorted by time, file names as a categorical (one string each)."""
+    cols = ", ".join(_READING_COLUMNS)
+    literal = "'" + system_id.replace("'", "''") + "'"
+    query = f"SELECT {cols} FROM readings WHERE system_id = {literal} ORDER BY ts"
+    table = store.connection().sql(query).to_arrow_table()
+    i = table.schema.get_field_index("source_file")
+    table = table.set_column(i, "source_file", pc.dictionary_encode(table.column(i)))
+    return table.to_pandas()
+
+
 def _examples(readings: pd.DataFrame, mask: np.ndarray) -> list[dict]:
     idx = np.flatnonzero(mask)[:N_EXAMPLES]
     out = []
@@ -519,7 +531,7 @@ def validate_store(
             progress(sid)
         system = info.get(sid, C.SystemInfo(sid))
         th = base.updated(per.get(sid, {}), where=f"[systems.{sid}.validate]")
-        readings = store.readings(system_ids=[sid], columns=["system_id", *_READING_COLUMNS])
+        readings = _system_readings(store, sid)
         same_site = None
         if system.site is not None and buckets is not None:
             others = [o for o, s in info.items() if s.site == system.site and o != sid]

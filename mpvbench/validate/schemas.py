@@ -120,8 +120,14 @@ def _time_increasing(key: str, time: str):
     def check(df: pd.DataFrame) -> pd.Series:
         if len(df) == 0:
             return pd.Series([], dtype=bool)
-        same = df[key].eq(df[key].shift()).fillna(False).to_numpy(dtype=bool)
-        t = df[time].to_numpy()
+        keys = df[key]
+        if isinstance(keys.dtype, pd.CategoricalDtype):
+            codes = keys.cat.codes.to_numpy()
+            same = np.zeros(len(df), dtype=bool)
+            same[1:] = codes[1:] == codes[:-1]
+        else:
+            same = keys.eq(keys.shift()).fillna(False).to_numpy(dtype=bool)
+        t = pd.DatetimeIndex(df[time]).asi8  # integers: no Timestamp objects
         later = np.ones(len(df), dtype=bool)
         later[1:] = t[1:] > t[:-1]
         return pd.Series(~same | later, index=df.index)
