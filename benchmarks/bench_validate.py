@@ -85,7 +85,8 @@ def _run(code: str, *args: str) -> dict:
     out = subprocess.run(
         [sys.executable, "-c", code, *args], check=True, capture_output=True, text=True
     )
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    lines = [x for x in out.stdout.splitlines() if x.startswith("{")]  # skip progress output
+    return json.loads(lines[-1])
 
 
 def main() -> None:

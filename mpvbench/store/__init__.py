@@ -164,6 +164,7 @@ class Store:
         con = duckdb.connect()
         try:
             con.execute("SET TimeZone = 'UTC'")
+            con.execute("SET enable_progress_bar = false")  # stdout carries --json output
             con.execute(f"SET temp_directory = {sql_str(self._tmpdir)}")
             allowed = [str(self.path.resolve()) + os.sep]
             allowed += [str(p.resolve()) + (os.sep if p.is_dir() else "") for p in self.allow_paths]

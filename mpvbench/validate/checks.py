@@ -526,12 +526,13 @@ def stamp_checks(readings: pd.DataFrame, th: Thresholds) -> tuple[pd.Series, pd.
     info["step_s"] = step
     dt = np.diff(t, prepend=-np.inf)
     duplicate = dt < th.duplicate_max_step_share * step
-    theta = 2 * np.pi * np.mod(t, step) / step
+    theta = (2 * np.pi * np.mod(t, step) / step).astype(np.float32)  # 1e-7 of a step
     window = int(min(max(3, round(86400 / step)), n)) | 1
-    c = pd.Series(np.cos(theta)).rolling(window, center=True, min_periods=1).mean()
-    s = pd.Series(np.sin(theta)).rolling(window, center=True, min_periods=1).mean()
-    ref = np.arctan2(s.to_numpy(), c.to_numpy())
-    dev = np.abs(np.angle(np.exp(1j * (theta - ref)))) / (2 * np.pi) * step
+    c = pd.Series(np.cos(theta)).rolling(window, center=True, min_periods=1).mean().to_numpy()
+    s = pd.Series(np.sin(theta)).rolling(window, center=True, min_periods=1).mean().to_numpy()
+    ref = np.arctan2(s, c)
+    dev = np.abs(np.mod(theta - ref + np.pi, 2 * np.pi) - np.pi) / (2 * np.pi) * step
+    del theta, ref, c, s
     irregular = (dev > th.irregular_max_phase_share * step) & ~duplicate
     share = float(irregular.mean())
     info["irregular_share"] = share

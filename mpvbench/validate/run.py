@@ -13,6 +13,7 @@ the previous run's flags.
 
 from __future__ import annotations
 
+import gc
 import json
 import logging
 import os
@@ -157,7 +158,7 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
     Each file's Arrow schema is compared with :data:`mpvbench._schema.TABLES` (column names
     and types), then its rows are validated with the table's pandera schema in batches of
     :data:`SCHEMA_BATCH_ROWS`; keys that must be unique across files (readings: system and
-    time) are checked over the whole table with DuckDB.
+    time) are checked across files by :func:`validate_store`, one system at a time.
 
     Returns
     -------
@@ -213,22 +214,6 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
                     errors.append(_from_failure(fail, rel, offset))
                 offset += batch.num_rows
             info["rows"] += offset
-    if tables.get("readings", {}).get("rows"):
-        dup = store.sql(
-            "SELECT system_id, ts, count(*) AS n FROM readings GROUP BY 1, 2 HAVING n > 1 "
-            "ORDER BY 1, 2 LIMIT 20"
-        )
-        if len(dup):
-            n = int(
-                store.sql(
-                    "SELECT count(*) AS n FROM (SELECT system_id, ts FROM readings "
-                    "GROUP BY 1, 2 HAVING count(*) > 1)"
-                ).n.iloc[0]
-            )
-            values = tuple(f"{r.system_id} {r.ts.isoformat()} x{r.n}" for r in dup.itertuples())
-            errors.append(
-                _error("readings", "*", "system_id, ts", "unique_across_files", n, (), values)
-            )
     return errors, tables
 
 
@@ -288,6 +273,16 @@ def _merge_periods(
     )
 
 
+def _lookup(series: pd.Series, keys: np.ndarray, missing) -> np.ndarray:
+    """``series`` (sorted float index) at ``keys``, ``missing`` where absent (no hash index)."""
+    index = series.index.to_numpy(dtype=float)
+    values = series.to_numpy()
+    if len(index) == 0:
+        return np.full(len(keys), missing)
+    pos = np.clip(np.searchsorted(index, keys), 0, len(index) - 1)
+    return np.where(index[pos] == keys, values[pos], missing)
+
+
 def validate_system(
     readings: pd.DataFrame,
     system: C.SystemInfo,
@@ -316,7 +311,8 @@ def validate_system(
         ``masks``: check name -> boolean array aligned to ``readings``; ``details``: check
         name -> text; ``notes``: what the checks could not do or assumed.
     """
-    readings = readings.reset_index(drop=True)
+    if not isinstance(readings.index, pd.RangeIndex) or readings.index.start != 0:
+        readings = readings.reset_index(drop=True)
     n = len(readings)
     notes: dict[str, Any] = {}
     t_mid = C._midpoints(readings)
@@ -344,11 +340,11 @@ def validate_system(
         share = site["system_id"].map(lambda s: ratings.get(s) or 600.0)
         site["producing"] = site["p_w"] > th.site_producing_share * share
         prod = site.groupby("t")["producing"].any()
-        site_producing = prod.reindex(bucket, fill_value=False).to_numpy(dtype=bool)
+        site_producing = _lookup(prod, bucket, False).astype(bool)
         temps = site.dropna(subset=["temp_c"])
         counts = temps.groupby("t")["temp_c"].count()
         med = temps.groupby("t")["temp_c"].median().where(counts >= 2)
-        site_temp = med.reindex(bucket).to_numpy(dtype=float)
+        site_temp = _lookup(med, bucket, np.nan)
         ref = site.groupby("t")["p_w"].mean()
         reference = pd.Series(
             ref.to_numpy(),
@@ -424,15 +420,52 @@ def validate_system(
     return masks, details, notes
 
 
-def _system_readings(store, system_id: str) -> pd.DataFrame:
-    """One system's readings sorted by time, file names as a categorical (one string each)."""
-    cols = ", ".join(_READING_COLUMNS)
-    literal = "'" + system_id.replace("'", "''") + "'"
-    query = f"SELECT {cols} FROM readings WHERE system_id = {literal} ORDER BY ts"
-    table = store.connection().sql(query).to_arrow_table()
-    i = table.schema.get_field_index("source_file")
-    table = table.set_column(i, "source_file", pc.dictionary_encode(table.column(i)))
-    return table.to_pandas()
+def _file_systems(path) -> tuple[str, str] | None:
+    """(min, max) of a readings file's ``system_id`` from its row-group statistics."""
+    meta = pq.ParquetFile(path).metadata
+    col = meta.schema.to_arrow_schema().get_field_index("system_id")
+    lo, hi = None, None
+    for g in range(meta.num_row_groups):
+        stats = meta.row_group(g).column(col).statistics
+        if stats is None or not stats.has_min_max:
+            return None
+        lo = stats.min if lo is None else min(lo, stats.min)
+        hi = stats.max if hi is None else max(hi, stats.max)
+    return (lo, hi) if lo is not None else None
+
+
+def _system_readings(store, system_id: str, ranges: dict | None = None) -> pd.DataFrame:
+    """One system's readings sorted by time, read from the store's committed Parquet files.
+
+    Only the files whose statistics can hold the system are read (the store partitions its
+    files by system), so memory grows with one system, not the store; file names stay
+    categorical (one string each).
+    """
+    ranges = ranges if ranges is not None else {}
+    parts = []
+    for path in dict.fromkeys(store.files("readings")):
+        if path not in ranges:
+            ranges[path] = _file_systems(path)
+        r = ranges[path]
+        if r is not None and not (r[0] <= system_id <= r[1]):
+            continue
+        t = pq.read_table(path, columns=["system_id", *_READING_COLUMNS])
+        if r is None or r[0] != r[1]:
+            t = t.filter(pc.equal(t.column("system_id").cast(pa.string()), system_id))
+        if t.num_rows:
+            parts.append(t.drop_columns(["system_id"]))
+    if not parts:
+        return pd.DataFrame(columns=_READING_COLUMNS)
+    # file names stay dictionary-encoded; pandas unifies the dictionaries into one categorical
+    frame = pa.concat_tables(parts).to_pandas(self_destruct=True)
+    del parts
+    pa.default_memory_pool().release_unused()
+    if not isinstance(frame["source_file"].dtype, pd.CategoricalDtype):
+        frame["source_file"] = frame["source_file"].astype("category")
+    t_int = pd.DatetimeIndex(frame["ts"]).asi8
+    if len(t_int) > 1 and (np.diff(t_int) < 0).any():
+        frame = frame.iloc[np.argsort(t_int, kind="stable")].reset_index(drop=True)
+    return frame
 
 
 def _examples(readings: pd.DataFrame, mask: np.ndarray) -> list[dict]:
@@ -526,16 +559,35 @@ def validate_store(
 
     flag_frames = []
     val_rows = []
+    file_ranges: dict = {}
     for sid in targets:
         if progress:
             progress(sid)
         system = info.get(sid, C.SystemInfo(sid))
         th = base.updated(per.get(sid, {}), where=f"[systems.{sid}.validate]")
-        readings = _system_readings(store, sid)
+        readings = _system_readings(store, sid, file_ranges)
         same_site = None
         if system.site is not None and buckets is not None:
             others = [o for o, s in info.items() if s.site == system.site and o != sid]
             same_site = buckets[buckets["system_id"].isin(others)]
+        ts_int = pd.DatetimeIndex(readings["ts"]).asi8
+        repeated = np.flatnonzero(ts_int[1:] == ts_int[:-1]) + 1
+        if len(repeated):
+            # one stamp in two files (each file alone passed its unique-key check)
+            values = tuple(
+                f"{sid} {pd.Timestamp(readings['ts'].iloc[i]).isoformat()}" for i in repeated[:20]
+            )
+            report.schema_errors.append(
+                _error(
+                    "readings",
+                    "*",
+                    "system_id, ts",
+                    "unique_across_files",
+                    len(repeated),
+                    (),
+                    values,
+                )
+            )
         masks, details, notes = validate_system(
             readings, system, th, site=same_site, ratings=ratings
         )
@@ -583,6 +635,8 @@ def validate_store(
             )
         report.systems[sid] = entry
         del readings, masks
+        gc.collect()  # one system's arrays are gone before the next one's are made
+        pa.default_memory_pool().release_unused()
     for table, tinfo in report.tables.items():
         errs = [e for e in report.schema_errors if e["table"] == table]
         val_rows.append(
