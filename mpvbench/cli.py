@@ -22,6 +22,9 @@ _COMMANDS = {
     "query": "mpvbench.store.cli:query_command",
     "simulate": "mpvbench.simulate.cli:simulate_command",
     "validate": "mpvbench.validate.cli:validate_command",
+    "download": "mpvbench.releases.cli:download_command",
+    "diff": "mpvbench.releases.cli:diff_command",
+    "export": "mpvbench.releases.cli:export_command",
 }
 
 

@@ -190,8 +190,12 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
                 continue
             actual = pf.schema_arrow
             problems = False
+            absent = []
             for f in expected:
                 if f.name not in actual.names:
+                    if f.nullable:  # an older file: the store's views read it as null
+                        absent.append(f)
+                        continue
                     errors.append(
                         _error(table, rel, f.name, "missing_from_file", 1, (), ("missing",))
                     )
@@ -208,8 +212,12 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
             if problems:
                 continue
             offset = 0
-            for batch in pf.iter_batches(batch_size=SCHEMA_BATCH_ROWS, columns=expected.names):
-                frame = arrow_to_pandas(pa.Table.from_batches([batch]))
+            present = [n for n in expected.names if n in actual.names]
+            for batch in pf.iter_batches(batch_size=SCHEMA_BATCH_ROWS, columns=present):
+                part = pa.Table.from_batches([batch])
+                for f in absent:
+                    part = part.append_column(f, pa.nulls(part.num_rows, f.type))
+                frame = arrow_to_pandas(part.select(expected.names))
                 for fail in validate_frame(table, frame, schema=SCHEMAS[table]):
                     errors.append(_from_failure(fail, rel, offset))
                 offset += batch.num_rows

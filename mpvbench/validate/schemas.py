@@ -64,6 +64,9 @@ def arrow_to_pandas(table: pyarrow.Table) -> pd.DataFrame:
     Dictionary-encoded strings (the readings' ids and file names) stay categorical, so that a
     text check runs once per distinct value, not once per row.
     """
+    for i, f in enumerate(table.schema):
+        if pyarrow.types.is_date(f.type):  # dates as naive datetime64[ns] (pandera's unit)
+            table = table.set_column(i, f.name, table.column(i).cast(pyarrow.timestamp("ns")))
     return table.to_pandas(types_mapper=_ARROW_TO_PANDAS.get)
 
 
@@ -296,6 +299,7 @@ INGESTS = pa.DataFrameSchema(
         "status": _text("Outcome of the file.", isin=INGEST_STATUS),
         "message": _note("What happened, where not ok."),
         "started_at": _col(UTC_US, "Start of the ingest, tz-aware UTC."),
+        "release_id": _text("MPVBench release the file belongs to, if any.", nullable=True),
     },
     unique=["ingest_id", "path"],
     strict=True,
@@ -368,6 +372,33 @@ VALIDATIONS = pa.DataFrameSchema(
     description="One row per validation run and system/check.",
 )
 
+RELEASES = pa.DataFrameSchema(
+    {
+        "release_id": _text("Release manifest id (mpvbench-2024-08-01)."),
+        "dataset": _text("Dataset name (MPVBench)."),
+        "release_date": _col("datetime64[ns]", "Date of the release (midnight).", nullable=True),
+        "commit": _text("Upstream git commit of the release."),
+        "licence": _text("SPDX licence id (NOASSERTION if not recorded)."),
+        "citation": _note("How to cite the release."),
+        "files_in_release": _col("Int64", "Files the manifest lists [-].", _COUNT),
+        "files_matched": _col("Int64", "Ingested files matching by sha256 [-].", _COUNT),
+        "files_unverified": _col("Int64", "Same name, no recorded sha256 [-].", _COUNT),
+        "files_modified": _col("Int64", "Same name, another sha256 [-].", _COUNT),
+        "complete": _col("boolean", "Every file of the release matched."),
+        "manifest_sha256": _text(
+            "SHA-256 of the manifest's content (hex).",
+            checks=[pa.Check.str_matches(r"^[0-9a-f]{64}$")],
+        ),
+        "ingest_id": _text("Ingest that recorded the release."),
+        "recorded_at": _col(UTC_US, "When the release was recorded, tz-aware UTC."),
+    },
+    unique=["release_id", "ingest_id"],
+    strict=True,
+    ordered=True,
+    name="releases",
+    description="The MPVBench releases a store's raw files came from.",
+)
+
 #: Schemas of the store's tables, by table name (the keys of ``mpvbench._schema.TABLES``).
 SCHEMAS: dict[str, pa.DataFrameSchema] = {
     "readings": READINGS,
@@ -378,6 +409,7 @@ SCHEMAS: dict[str, pa.DataFrameSchema] = {
     "flags": FLAGS,
     "profiles": PROFILES,
     "validations": VALIDATIONS,
+    "releases": RELEASES,
 }
 
 # -- a study's results folder ----------------------------------------------------------------

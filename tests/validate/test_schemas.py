@@ -26,6 +26,7 @@ _EXPECTED = {
     pa.bool_(): "boolean",
     pa.timestamp("us", tz="UTC"): "datetime64[us, UTC]",
     pa.timestamp("ns", tz="UTC"): "datetime64[ns, UTC]",
+    pa.date32(): "datetime64[ns]",
 }
 
 
