@@ -40,8 +40,9 @@ t0 = time.perf_counter()
 report = validate_store(sys.argv[1])
 dt = time.perf_counter() - t0
 rows = sum(e["n_readings"] for e in report.systems.values())
+ru = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"seconds": dt, "rows": rows, "ok": report.ok, "flags": len(report.flags),
-                  "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+                  "cpu_s": ru.ru_utime + ru.ru_stime, "maxrss_kb": ru.ru_maxrss}))
 """
 
 _BASELINE = """
@@ -57,8 +58,9 @@ spike = df.p_w > 1.1 * 600
 zero_temp = df.temp_c == 0.0
 n = int((stuck | negative | spike | zero_temp).sum())
 dt = time.perf_counter() - t0
+ru = resource.getrusage(resource.RUSAGE_SELF)
 print(json.dumps({"seconds": dt, "rows": len(df), "flagged": n,
-                  "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+                  "cpu_s": ru.ru_utime + ru.ru_stime, "maxrss_kb": ru.ru_maxrss}))
 """
 
 _INGEST = """
@@ -113,15 +115,16 @@ def main() -> None:
     assert mine["ok"] and mine["rows"] == base["rows"], (mine, base)
     rate_m = mine["rows"] / mine["seconds"]
     rate_b = base["rows"] / base["seconds"]
-    print(f"{'':28s}{'seconds':>10s}{'rows/s':>14s}{'peak RSS MB':>14s}")
+    print(f"{'':28s}{'seconds':>10s}{'CPU s':>8s}{'rows/s':>14s}{'peak RSS MB':>14s}")
     print(
-        f"{'mpvbench validate':28s}{mine['seconds']:10.2f}{rate_m:14,.0f}"
+        f"{'mpvbench validate':28s}{mine['seconds']:10.2f}{mine['cpu_s']:8.1f}{rate_m:14,.0f}"
         f"{mine['maxrss_kb'] / 1024:14,.0f}   ({mine['flags']} flagged periods)"
     )
     print(
-        f"{'baseline pandas (naive)':28s}{base['seconds']:10.2f}{rate_b:14,.0f}"
-        f"{base['maxrss_kb'] / 1024:14,.0f}"
+        f"{'baseline pandas (naive)':28s}{base['seconds']:10.2f}{base['cpu_s']:8.1f}"
+        f"{rate_b:14,.0f}{base['maxrss_kb'] / 1024:14,.0f}"
     )
+    print("(CPU s: user + system time of the process; above wall time on a busy machine)")
     print(
         f"mpvbench / baseline speed: {rate_m / rate_b:.2f}x   "
         f"(targets: 15.8 M rows in < 60 s, peak < 1024 MB)"
