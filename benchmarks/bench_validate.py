@@ -124,7 +124,9 @@ def main() -> None:
         f"{'baseline pandas (naive)':28s}{base['seconds']:10.2f}{base['cpu_s']:8.1f}"
         f"{rate_b:14,.0f}{base['maxrss_kb'] / 1024:14,.0f}"
     )
-    print("(CPU s: user + system time of the process; above wall time on a busy machine)")
+    print(
+        "(CPU s: user + system time of the process; wall time above it is time spent waiting for a core)"
+    )
     print(
         f"mpvbench / baseline speed: {rate_m / rate_b:.2f}x   "
         f"(targets: 15.8 M rows in < 60 s, peak < 1024 MB)"
