@@ -34,7 +34,7 @@ def validate_command(store_path, as_json, system_ids, config, no_write):
       mpvbench validate --store store/
       mpvbench validate --store store/ --system 1a --json
       mpvbench validate --store store/ --config raw/systems.toml
-      mpvbench query "SELECT * FROM flags WHERE check = 'outage'" --store store/
+      mpvbench query "SELECT * FROM flags WHERE \\"check\\" = 'outage'" --store store/
     """
     from mpvbench.errors import StoreError
     from mpvbench.store import default_store_path, open_store
