@@ -254,10 +254,9 @@ class SystemInfo:
 
 @dataclass
 class SunData:
-    """Sun at each reading's interval midpoint."""
+    """Sun at each reading's interval midpoint (``extra``: the 5-minute grid it came from)."""
 
     elevation_deg: np.ndarray
-    azimuth_deg: np.ndarray
     ghi_clearsky: np.ndarray  # [W/m^2]
     extra: dict = field(default_factory=dict)
 
@@ -294,16 +293,15 @@ def sun_data(t_s: np.ndarray, system: SystemInfo) -> SunData:
     """
     if not system.located or len(t_s) == 0:
         n = len(t_s)
-        return SunData(np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan))
+        return SunData(np.full(n, np.nan), np.full(n, np.nan))
     grid = _grid(float(t_s.min()), float(t_s.max()))
     loc = pvlib.location.Location(float(system.latitude_deg), float(system.longitude_deg))
     sp = loc.get_solarposition(grid)
     cs = loc.get_clearsky(grid, model="ineichen", solar_position=sp)
     xg = grid.asi8.astype(np.float64) / 1e9
     elev = np.interp(t_s, xg, sp["apparent_elevation"].to_numpy())
-    az = np.interp(t_s, xg, np.unwrap(sp["azimuth"].to_numpy(), period=360.0)) % 360.0
     ghi = np.interp(t_s, xg, cs["ghi"].to_numpy())
-    return SunData(elev, az, ghi, {"grid": grid, "solpos": sp, "clearsky": cs})
+    return SunData(elev, ghi, {"grid": grid, "solpos": sp, "clearsky": cs})
 
 
 def daylight(sun: SunData, th: Thresholds) -> np.ndarray:

@@ -323,8 +323,7 @@ def validate_system(
         readings = readings.reset_index(drop=True)
     n = len(readings)
     notes: dict[str, Any] = {}
-    t_mid = C._midpoints(readings)
-    sun = C.sun_data(t_mid, system)
+    sun = C.sun_data(C._midpoints(readings), system)
     if not system.located:
         notes["sun"] = "no coordinates: daylight, outage, night and orientation checks skipped"
     masks: dict[str, np.ndarray] = {}
@@ -374,6 +373,7 @@ def validate_system(
             f"p_w > {th.night_min_p_w:g} W with the sun below {th.night_max_elevation_deg:g} deg"
         )
     masks["sensor_offline"] = C.sensor_offline(readings, th, site_median_c=site_temp).to_numpy()
+    del site_temp, bucket  # one system's arrays are large: free what the later checks need not
     details["sensor_offline"] = (
         f"temp_c exactly 0.0 for >= {th.sensor_zero_min_run} readings, or > "
         f"{th.sensor_site_max_diff_k:g} K from the site's other plugs"
