@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pytest
 
 from mpvbench.errors import IngestError
@@ -23,12 +24,12 @@ from mpvbench.ingest.readers._common import (
 def collect(reader, path: Path, ctx: ReadContext, *, accounting: bool = True):
     """Run a reader; return (readings, rejects, rows_read, chunks), checking per-chunk accounting.
 
-    ``rows_read == len(readings) + rows_joined + len(rejects)`` always; ``accounting=True`` also
+    ``rows_read == len(readings) + rows_joined + len(rejects) + rows_skipped`` always; ``accounting=True`` also
     requires ``rows_joined == 0`` (every reader but MPVBench t_celsius files).
     """
     chunks = list(reader(path, ctx))
     for c in chunks:
-        assert c.rows_read == len(c.readings) + c.rows_joined + len(c.rejects)
+        assert c.rows_read == len(c.readings) + c.rows_joined + len(c.rejects) + c.rows_skipped
         if accounting:
             assert c.rows_joined == 0
     readings = pd.concat([c.readings for c in chunks], ignore_index=True) if chunks else None
@@ -43,9 +44,45 @@ def utc(s: str) -> pd.Timestamp:
 def test_line_blocks_number_physical_lines_and_skip_blanks(tmp_path):
     p = tmp_path / "x.txt"
     p.write_bytes(b"h\r\na\r\n\r\n\nb\nc")  # CRLF, blank lines, no final newline
+    settle(p)  # a complete file: its unterminated last line is read
     blocks = list(iter_line_blocks(p, chunk_rows=2))
     lines = [(int(n), blk.text(i)) for blk in blocks for i, n in enumerate(blk.line_no)]
     assert lines == [(1, "h"), (2, "a"), (5, "b"), (6, "c")]
+    assert sum(b.held for b in blocks) == 0
+
+
+def settle(path: Path) -> None:
+    """Date a file back past SETTLE_S: it is complete, no longer being written."""
+    import os
+
+    from mpvbench.ingest.readers._common import SETTLE_S
+
+    old = path.stat().st_mtime - 2 * SETTLE_S
+    os.utime(path, (old, old))
+
+
+def test_unterminated_last_line_of_a_growing_file_is_held_back(tmp_path):
+    """A cut '24.1' must not be read as '2' nor a cut stamp 'T10:1' as 10:01: held back."""
+    from mpvbench.ingest.readers.mystrom import read_mystrom_json
+
+    p = tmp_path / "growing.jsonl"
+    full = '{"ts": "2024-05-01T10:00:00Z", "power": 312.4}\n{"ts": "2024-05-01T10:01:00Z", "power": 24.1}\n'
+    cut = full[: full.rindex("24.1") + 1]  # ... "power": 2
+    p.write_text(cut)
+    r, rej, n, chunks = collect(read_mystrom_json, p, ReadContext(system_id="s"))
+    assert n == 1 and r.p_w.tolist() == [312.4] and rej.empty
+    assert sum(c.rows_held for c in chunks) == 1
+    p.write_text(full[: full.index("T10:01") + 5])  # a cut stamp "...T10:0"
+    r, rej, n, chunks = collect(read_mystrom_json, p, ReadContext(system_id="s"))
+    assert n == 1 and sum(c.rows_held for c in chunks) == 1
+    p.write_text(full)  # complete: the line is read
+    r, rej, n, chunks = collect(read_mystrom_json, p, ReadContext(system_id="s"))
+    assert r.p_w.tolist() == [312.4, 24.1] and sum(c.rows_held for c in chunks) == 0
+    p.write_text(cut)
+    settle(p)  # closed for good without a final newline: the last line is read as written
+    r, rej, n, chunks = collect(read_mystrom_json, p, ReadContext(system_id="s"))
+    assert r.p_w.tolist() == [312.4] and sum(c.rows_held for c in chunks) == 0
+    assert rej.source_row.tolist() == [2] and rej.reason.iloc[0].startswith("invalid JSON")
 
 
 def test_line_blocks_gzip_by_magic_bytes_and_chunking(tmp_path):
@@ -193,9 +230,10 @@ def test_corrupted_files_never_raise_unexpected(tmp_path_factory):
                 chunks = list(READERS[fmt](path, ctx))
             except MpvbenchError:
                 continue  # a whole-file problem, reported by name (e.g. header destroyed)
-            total = 0
+            total = sum(c.rows_held for c in chunks)  # an unterminated last line held back
             for c in chunks:
-                assert c.rows_read == len(c.readings) + len(c.rejects) and c.rows_joined == 0
+                assert c.rows_read == len(c.readings) + len(c.rejects) + c.rows_skipped
+                assert c.rows_joined == 0
                 assert c.rejects.reason.map(lambda r: isinstance(r, str) and r != "").all()
                 assert c.readings.ts.notna().all() and c.readings.p_w.notna().all()
                 total += c.rows_read
@@ -210,3 +248,88 @@ def test_corrupted_files_never_raise_unexpected(tmp_path_factory):
             assert total == max(0, len(lines) - _HEADER.get(fmt, 0))
 
     check()
+
+
+def test_raw_lines_after_a_stray_carriage_return(tmp_path):
+    """After a lone '\\r' inside a line, raw texts must still be those of the rows' own lines.
+
+    Text-mode iteration (``open(newline="")``) splits at the lone '\\r' and hands back the
+    previous line's text for every later row number; raw_lines numbers lines as the readers do.
+    """
+    from mpvbench.ingest.readers._common import raw_lines
+    from mpvbench.ingest.readers.mystrom import read_mystrom_csv
+
+    body = (
+        b"timestamp,power,Ws,relay,temperature\r\n"
+        b"2024-05-01T10:00:00Z,1,1,true,20\r\n"
+        b"2024-05-01T10:01:00Z,2\r,1,true,20\r\n"  # stray CR inside the line
+        b"2024-05-01T10:02:00Z,x,1,true,20\r\n"
+        b"2024-05-01T10:03:00Z,y,1,true,20\r\n"
+    )
+    for name, data in (("a.csv", body), ("b.csv.gz", gzip.compress(body))):
+        p = tmp_path / name
+        p.write_bytes(data)
+        _, rej, _, _ = collect(read_mystrom_csv, p, ReadContext(system_id="s"))
+        got = raw_lines(p, set(rej.source_row))
+        assert got == dict(zip(rej.source_row, rej.raw))
+        assert got[4] == "2024-05-01T10:02:00Z,x,1,true,20"
+        assert got[5] == "2024-05-01T10:03:00Z,y,1,true,20"
+        with open(p if name.endswith("csv") else p, "rb") as fh:
+            head = fh.read(2)
+        if head != b"\x1f\x8b":
+            with open(p, encoding="utf-8", newline="") as fh:
+                text_mode = dict(enumerate((ln.rstrip("\r\n") for ln in fh), start=1))
+            assert text_mode[5] != got[5]  # the text-mode numbering is off by one here
+
+
+def test_variable_maps_drive_field_names_and_units(tmp_path, monkeypatch):
+    """Each reader's VARIABLE_MAP is the one mapping it reads by: change it, the output follows."""
+    from mpvbench.ingest.readers import mystrom, shelly, tasmota
+
+    p = tmp_path / "t.log"
+    p.write_text('tele/p/SENSOR {"Time":"2024-05-01T12:00:00","ENERGY":{"Total":2.5,"Power":7}}\n')
+    ctx = ReadContext(system_id="s", tz="UTC")
+    assert collect(tasmota.read_tasmota, p, ctx)[0].e_wh.tolist() == [2500.0]
+    monkeypatch.setitem(tasmota.VARIABLE_MAP, "ENERGY.Total", ("e_wh", 1.0))  # a Wh counter
+    assert collect(tasmota.read_tasmota, p, ctx)[0].e_wh.tolist() == [2.5]
+
+    g = tmp_path / "g.jsonl"
+    g.write_text('{"unixtime": 1714557600, "meters": [{"power": 5, "total": 120}]}\n')
+    assert collect(shelly.read_shelly_gen1, g, ctx)[0].e_wh.tolist() == [2.0]
+    monkeypatch.setitem(shelly.GEN1_VARIABLE_MAP, "meters[0].total", ("e_wh", 1.0))
+    assert collect(shelly.read_shelly_gen1, g, ctx)[0].e_wh.tolist() == [120.0]
+
+    m = tmp_path / "m.jsonl"
+    m.write_text('{"ts": 1714557600, "power": 1.0, "Ws": 3.0}\n')
+    monkeypatch.delitem(mystrom.VARIABLE_MAP, "power")
+    monkeypatch.setitem(mystrom.VARIABLE_MAP, "Ws", ("p_w", 2.0))
+    monkeypatch.setattr(
+        mystrom,
+        "_JSON_SCHEMA",
+        mystrom._JSON_SCHEMA.append(pa.field("Ws", pa.float64())),
+    )
+    assert collect(mystrom.read_mystrom_json, m, ctx)[0].p_w.tolist() == [6.0]
+
+
+@pytest.mark.parametrize("chunk_rows", [1, 7, 500, 100_000])
+def test_autumn_dst_repeated_wall_times_pair_across_chunks(tmp_path, chunk_rows):
+    """A 5-second log across the fall-back hour: both occurrences of every repeated wall time
+    are read, whatever the chunk size (first = CEST, second = CET); a wall time of the hour
+    that occurs once is still rejected, at the end of the file."""
+    from mpvbench.ingest.readers.mystrom import read_mystrom_json
+
+    utc_ts = pd.date_range("2024-10-27 00:00", "2024-10-27 01:59:55", freq="5s", tz="UTC")
+    wall = utc_ts.tz_convert("Europe/Berlin").tz_localize(None)
+    lines = [f'{{"ts": "{w:%Y-%m-%dT%H:%M:%S}", "power": {i}}}' for i, w in enumerate(wall)]
+    lines.append('{"ts": "2024-10-27T02:59:59", "power": -1}')  # in the hour, once
+    p = tmp_path / "dst.jsonl"
+    p.write_text("\n".join(lines) + "\n")
+    ctx = ReadContext(system_id="s", tz="Europe/Berlin", chunk_rows=chunk_rows)
+    r, rej, n, _ = collect(read_mystrom_json, p, ctx)
+    assert n == len(lines) == 1441
+    assert len(r) == 1440
+    got = r.sort_values("source_row")
+    assert got.ts.tolist() == list(utc_ts)
+    assert got.p_w.tolist() == list(range(1440))
+    assert rej.source_row.tolist() == [1441]
+    assert "occurs once" in rej.reason.iloc[0]
