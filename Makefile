@@ -22,6 +22,7 @@ demo: $(STAMP)
 	$(MPV) query "SELECT system_id, count(*) AS readings, min(ts) AS first_utc, max(ts) AS last_utc, round(max(p_w), 1) AS p_max_w FROM readings GROUP BY 1 ORDER BY 1" --store $(DEMO)/store
 	$(MPV) query "SELECT regexp_replace(source_file, '.*/raw/', '') AS file, source_row, reason FROM quarantine WHERE reason NOT LIKE 'not a SENSOR%' ORDER BY 1, 2 LIMIT 12" --store $(DEMO)/store
 	$(MPV) query "SELECT system_id, site, tilt_deg, azimuth_deg, module_count, module_wp, ac_power_w FROM systems ORDER BY system_id" --store $(DEMO)/store
+	$(MPV) validate --store $(DEMO)/store
 	$(MPV) profiles --store $(DEMO)/store --export $(DEMO)/profiles.csv
 	$(MPV) query "SELECT system_id, source, fill_reason, count(*) AS intervals, round(sum(e_wh) / 1000, 2) AS e_kwh FROM profiles GROUP BY ALL ORDER BY 1, 2, 3" --store $(DEMO)/store
 	$(MPV) simulate examples/demo-study.toml --store $(DEMO)/store --out $(DEMO)/results
