@@ -110,7 +110,11 @@ class _Ctx:
             if not prefer or self.weather.regimes[d] in prefer:
                 self.fault_days.remove(d)
                 return d
-        return self.fault_days.pop(0)
+        if self.fault_days:
+            return self.fault_days.pop(0)
+        # a short sample whose free days are used up: share a day with another fault (drawn
+        # from the system's own stream, so the same seed still gives the same bytes)
+        return int(self.rng.integers(1, len(self.day_starts) - 2))
 
     def day_epoch(self, d: int) -> tuple[float, float]:
         lo, hi = int(self.day_starts[d]), int(self.day_starts[d + 1])

@@ -164,7 +164,10 @@ class Store:
         con = duckdb.connect()
         try:
             con.execute("SET TimeZone = 'UTC'")
-            con.execute("SET enable_progress_bar = false")  # stdout carries --json output
+            try:  # stdout carries --json output; in Jupyter DuckDB refuses the setting itself
+                con.execute("SET enable_progress_bar = false")
+            except duckdb.Error:
+                pass
             con.execute(f"SET temp_directory = {sql_str(self._tmpdir)}")
             allowed = [str(self.path.resolve()) + os.sep]
             allowed += [str(p.resolve()) + (os.sep if p.is_dir() else "") for p in self.allow_paths]
