@@ -9,10 +9,12 @@ with the fixed-point (Z-bus) iteration
     V_pq = w + Ypp^-1 conj(S(V) / V_pq),     w = -Ypp^-1 Yps V_slack,
 
 where ``Ypp`` is factorised once (sparse LU, no fill-in on radial grids). Q(V)-controlled inverters
-are solved inside the same iteration: after each voltage update their reactive powers take a Newton
-step on ``q - f(|V|) = 0`` with the constant sensitivity ``d|V_i|/dq_j ~ Im(Z_ij) / |V_j|`` (``Z =
-Ypp^-1``), which keeps the joint iteration contracting even where the droop gain of many inverters on
-one feeder would make plain substitution oscillate. A step has converged when the largest bus power
+are solved inside the same iteration: after each voltage update their reactive powers solve the
+piecewise-linear model ``q = f(|V| + K'(q_new - q))`` exactly (:func:`solve_qv_model`), with the
+constant sensitivity ``K'_ij = d|V_i|/dq_j ~ Im(Z_ij) / |V_j|`` (``Z = Ypp^-1``). Solving the model
+over all sections of the curve at once (not a Newton step on the sections active now) keeps the
+joint iteration contracting for every slope: plain substitution oscillates where the droop gain of
+many inverters on one feeder is high, and a Newton step cycles between sections on steep curves. A step has converged when the largest bus power
 mismatch is below the tolerance and every controlled inverter's q equals its characteristic at the
 solved voltage within the same tolerance. Steps are independent (no state carried), so results do
 not depend on how the horizon is chunked. The kernel is compiled with numba and runs steps in
@@ -31,7 +33,7 @@ from scipy.sparse.linalg import splu
 
 from mpvbench.errors import ConfigError
 
-__all__ = ["NetworkModel", "build_model", "solve_steps", "branch_results"]
+__all__ = ["NetworkModel", "build_model", "solve_steps", "solve_qv_model", "branch_results"]
 
 # pandapower's internal (pypower) column indices
 _BUS_VM = 7
@@ -320,6 +322,71 @@ def _lu_solve(b, x, y, l_ptr, l_idx, l_val, u_ptr, u_idx, u_val, u_dinv, perm_r,
         x[i] = y[perm_c[i]]
 
 
+@numba.njit(cache=True, inline="always")
+def _qv_point(vm, qm, cap, v1, v2, v3, v4):
+    """Q(V) characteristic at ``vm`` clipped to the capability limit ``cap`` [pu]."""
+    if vm <= v1:
+        fc = qm
+    elif vm < v2:
+        fc = qm * (v2 - vm) / (v2 - v1)
+    elif vm <= v3:
+        fc = 0.0
+    elif vm < v4:
+        fc = -qm * (vm - v3) / (v4 - v3)
+    else:
+        fc = -qm
+    if fc > cap:
+        return cap
+    if fc < -cap:
+        return -cap
+    return fc
+
+
+@numba.njit(cache=True)
+def solve_qv_model(a_off, kmat, vmag, q, q_max, q_cap, v1, v2, v3, v4, tol, max_sweeps):
+    """Solve ``q_c = f_c(a_c + sum_j kmat[c, j] q_j / vmag[j])`` for all c, in place in ``q``.
+
+    The linear voltage model of the Q(V) inverters: ``a`` the voltage each inverter sees at
+    ``q = 0``, ``kmat`` [pu/pu] the sensitivity ``d|V_c| / dq_j`` at ``|V_j| = 1``. With ``kmat``
+    symmetric positive semi-definite and every ``f_c`` non-increasing, the solution is the unique
+    minimiser of a strictly convex function (``1/2 p'Kp + a'p`` plus one convex piecewise-quadratic
+    term per inverter, ``p = q / |V|``), so the solution exists for every curve, ``q_max`` and
+    capability limit. It is found by exact coordinate minimisation (nonlinear Gauss-Seidel: each
+    inverter solves its own piecewise-linear curve given the others), which converges for such
+    problems whatever the slopes; ``q`` on entry is the warm start. Returns the number of sweeps.
+    """
+    n_c = q.shape[0]
+    for sweep in range(max_sweeps):
+        change = 0.0
+        for c in range(n_c):
+            b = a_off[c]
+            for j in range(n_c):
+                if j != c:
+                    b += kmat[c, j] / vmag[j] * q[j]
+            k = kmat[c, c] / vmag[c]
+            qm = q_max[c]
+            lim = min(qm, q_cap[c])
+            if lim <= 0.0:
+                new = 0.0
+            elif b < v2:  # raise the voltage: q on the low droop, q >= 0
+                new = qm * (v2 - b) / ((v2 - v1) + k * qm)
+                if new > lim:
+                    new = lim
+            elif b > v3:  # lower the voltage: q on the high droop, q <= 0
+                new = -qm * (b - v3) / ((v4 - v3) + k * qm)
+                if new < -lim:
+                    new = -lim
+            else:
+                new = 0.0
+            d = abs(new - q[c])
+            if d > change:
+                change = d
+            q[c] = new
+        if change <= tol:
+            return sweep + 1
+    return max_sweeps
+
+
 @numba.njit(cache=True)
 def _solve_block(
     s_base,  # (T, n_pq) complex, constant injections [pu]
@@ -362,12 +429,8 @@ def _solve_block(
     tmp = np.empty(n_pq, dtype=np.complex128)
     q = np.empty(n_c)
     f = np.empty(n_c)
-    slope = np.empty(n_c)
-    amat = np.empty((n_c, n_c))
-    rhs = np.empty(n_c)
-    red_b = np.empty(n_c)
     vmag = np.empty(n_c)
-    act = np.empty(n_c, dtype=np.int64)
+    a_off = np.empty(n_c)
     for t in range(t0, t1):
         for i in range(n_pq):
             v[i] = w[i]
@@ -377,30 +440,12 @@ def _solve_block(
         converged = False
         it = 0
         while it <= max_iter:
-            # characteristic at the present voltage (after iteration 0 it was evaluated at
+            # f: characteristic at the present voltage (after iteration 0 it was evaluated at
             # this voltage by the q update below and is reused)
-            for c in range(n_c if it == 0 else 0):
-                vm = abs(v[ctrl_pos[c]]) + vm_err[t, c]
-                qm = q_max[t, c]
-                if vm <= v1:
-                    fc, sc = qm, 0.0
-                elif vm < v2:
-                    fc, sc = qm * (v2 - vm) / (v2 - v1), -qm / (v2 - v1)
-                elif vm <= v3:
-                    fc, sc = 0.0, 0.0
-                elif vm < v4:
-                    fc, sc = -qm * (vm - v3) / (v4 - v3), -qm / (v4 - v3)
-                else:
-                    fc, sc = -qm, 0.0
-                cap = q_cap[t, c]
-                if fc > cap:
-                    fc, sc = cap, 0.0
-                elif fc < -cap:
-                    fc, sc = -cap, 0.0
-                f[c] = fc
-                slope[c] = sc
             if it == 0:
                 for c in range(n_c):
+                    vm = abs(v[ctrl_pos[c]]) + vm_err[t, c]
+                    f[c] = _qv_point(vm, q_max[t, c], q_cap[t, c], v1, v2, v3, v4)
                     q[c] = f[c]
             # injections with the present q
             for i in range(n_pq):
@@ -438,79 +483,20 @@ def _solve_block(
             )
             for i in range(n_pq):
                 v[i] = w[i] + dv[i]
-            # Newton step on q - f(|V|) = 0 at the new voltage
+            # q update: solve the piecewise-linear model q = f(|V| + K'(q_new - q)) exactly
             if n_c > 0:
                 for c in range(n_c):
-                    vm = abs(v[ctrl_pos[c]]) + vm_err[t, c]
-                    qm = q_max[t, c]
-                    if vm <= v1:
-                        fc, sc = qm, 0.0
-                    elif vm < v2:
-                        fc, sc = qm * (v2 - vm) / (v2 - v1), -qm / (v2 - v1)
-                    elif vm <= v3:
-                        fc, sc = 0.0, 0.0
-                    elif vm < v4:
-                        fc, sc = -qm * (vm - v3) / (v4 - v3), -qm / (v4 - v3)
-                    else:
-                        fc, sc = -qm, 0.0
-                    cap = q_cap[t, c]
-                    if fc > cap:
-                        fc, sc = cap, 0.0
-                    elif fc < -cap:
-                        fc, sc = -cap, 0.0
-                    f[c] = fc
-                    slope[c] = sc
-                # (I - D K') dq = f - q with D = diag(slope), K'_ij = Im(Z_ij)/|V_j|.
-                # Rows with slope 0 (dead band, saturation, capability) give dq = f - q
-                # directly; only the inverters on a droop section form a coupled system.
-                n_a = 0
-                for c in range(n_c):
-                    rhs[c] = f[c] - q[c]
                     vmag[c] = abs(v[ctrl_pos[c]])
-                    if slope[c] != 0.0:
-                        act[n_a] = c
-                        n_a += 1
-                if n_a > 0:
-                    for a in range(n_a):
-                        ca = act[a]
-                        acc2 = rhs[ca]
-                        for c in range(n_c):
-                            if slope[c] == 0.0:
-                                acc2 += slope[ca] * kmat[ca, c] / vmag[c] * rhs[c]
-                        red_b[a] = acc2
-                        for b in range(n_a):
-                            cb = act[b]
-                            amat[a, b] = -slope[ca] * kmat[ca, cb] / vmag[cb]
-                        amat[a, a] += 1.0
-                    # Gaussian elimination with partial pivoting on the active set
-                    for k in range(n_a):
-                        p = k
-                        for a in range(k + 1, n_a):
-                            if abs(amat[a, k]) > abs(amat[p, k]):
-                                p = a
-                        if p != k:
-                            for b in range(n_a):
-                                tmpv = amat[k, b]
-                                amat[k, b] = amat[p, b]
-                                amat[p, b] = tmpv
-                            tmpv = red_b[k]
-                            red_b[k] = red_b[p]
-                            red_b[p] = tmpv
-                        for a in range(k + 1, n_a):
-                            fac = amat[a, k] / amat[k, k]
-                            if fac != 0.0:
-                                for b in range(k, n_a):
-                                    amat[a, b] -= fac * amat[k, b]
-                                red_b[a] -= fac * red_b[k]
-                    for k in range(n_a - 1, -1, -1):
-                        acc2 = red_b[k]
-                        for b in range(k + 1, n_a):
-                            acc2 -= amat[k, b] * red_b[b]
-                        red_b[k] = acc2 / amat[k, k]
-                    for a in range(n_a):
-                        rhs[act[a]] = red_b[a]
+                    vm = vmag[c] + vm_err[t, c]
+                    f[c] = _qv_point(vm, q_max[t, c], q_cap[t, c], v1, v2, v3, v4)
                 for c in range(n_c):
-                    q[c] += rhs[c]
+                    acc2 = vmag[c] + vm_err[t, c]
+                    for j in range(n_c):
+                        acc2 -= kmat[c, j] / vmag[j] * q[j]
+                    a_off[c] = acc2
+                solve_qv_model(
+                    a_off, kmat, vmag, q, q_max[t], q_cap[t], v1, v2, v3, v4, tol * 1e-3, 1000
+                )
         for i in range(n_pq):
             v_out[t, i] = v[i]
         for c in range(n_c):

@@ -11,8 +11,16 @@ Two engines solve the same problem:
 ``"runpp"``
     The reference: one ``pandapower.runpp`` (Newton-Raphson, ``lightsim2grid=False``) per step, with
     Q(V) solved by an outer loop on q until ``|q - f(|V|)| < 1e-9 s`` per inverter at runpp's own
-    voltages (the q update is a quasi-Newton step with the linear voltage sensitivity of the
-    inverters' buses; plain substitution oscillates where many inverters share a feeder).
+    voltages (the q update solves the piecewise-linear Q(V) model of
+    :func:`mpvbench.simulate._batched.solve_qv_model` with the linear voltage sensitivity of the
+    inverters' buses; plain substitution oscillates where many inverters share a feeder, and a
+    Newton step on the active droop sections cycles between sections on steep curves).
+
+Both engines converge for every curve and ``q_max`` that :class:`QControlConfig` accepts: the
+Q(V) part has a unique solution for any non-increasing characteristic (see
+:func:`~mpvbench.simulate._batched.solve_qv_model`). A step that still fails (a power flow with no
+solution, e.g. an overloaded feeder) raises :class:`~mpvbench.errors.PowerFlowNotConverged`
+naming the inverters furthest from their curve with their voltages.
 
 Conventions: pandapower's. Loads consume positive power; sgens generate positive power; storages
 charge with positive power. Reactive powers in :class:`PowerFlowResult` are in the generator
@@ -310,18 +318,25 @@ def solve_timeseries(
     raise ConfigError(f"unknown engine {engine!r}: choose 'batched' or 'runpp'")
 
 
-def _qv_and_slope(vm_pu, qcfg: QControlConfig, q_max, cap):
-    """Q(V) clipped to the capability limit, and its derivative d q / d vm [Mvar/pu]."""
+def _qv(vm_pu, qcfg: QControlConfig, q_max, cap):
+    """Q(V) characteristic clipped to the capability limit [Mvar]."""
     f = qc.q_of_v(vm_pu, v1=qcfg.v1_pu, v2=qcfg.v2_pu, v3=qcfg.v3_pu, v4=qcfg.v4_pu, q_max=q_max)
-    slope = np.where(
-        (vm_pu > qcfg.v1_pu) & (vm_pu < qcfg.v2_pu),
-        -q_max / (qcfg.v2_pu - qcfg.v1_pu),
-        np.where(
-            (vm_pu > qcfg.v3_pu) & (vm_pu < qcfg.v4_pu), -q_max / (qcfg.v4_pu - qcfg.v3_pu), 0.0
-        ),
-    )
-    clipped = np.abs(f) > cap
-    return np.clip(f, -cap, cap), np.where(clipped, 0.0, slope)
+    return np.clip(f, -cap, cap)
+
+
+def _qv_detail(net, inv, idx, vm_pu, q_mvar, f_mvar, n_show: int = 3) -> str:
+    """``": furthest from their curve: sgen 3 at bus 12 (|V| 1.0712 pu, q ..., curve ...)"``."""
+    res = np.abs(np.asarray(f_mvar) - np.asarray(q_mvar))
+    order = np.argsort(-res, kind="stable")[:n_show]
+    parts = []
+    for k in order:
+        table, el = str(inv.table[idx[k]]), int(inv.element[idx[k]])
+        name, bus = net[table].index[el], net[table].bus.iat[el]
+        parts.append(
+            f"{table} {name} at bus {bus} (|V| {vm_pu[k]:.6f} pu, q {q_mvar[k]:.6g} Mvar, "
+            f"curve {f_mvar[k]:.6g} Mvar)"
+        )
+    return "; inverters furthest from their Q(V) curve: " + ", ".join(parts) if parts else ""
 
 
 # --------------------------------------------------------------------------------------- batched
@@ -432,9 +447,14 @@ def _solve_batched(net, inj, inv, qcfg, scenario_id, tol_mva, max_iter) -> Power
         bad = np.flatnonzero(it < 0)
         if len(bad):
             step = int(c0 + bad[0])
+            detail = ""
+            if len(ctrl_idx):
+                vm_c = np.abs(v_pq[bad[0], ctrl_pos]) + inv.vm_err_pu[step, ctrl_idx]
+                f = _qv(vm_c, qcfg, inv.q_max_mvar[ctrl_idx], inv.cap_mvar[step, ctrl_idx])
+                detail = _qv_detail(net, inv, ctrl_idx, vm_c, q_pu[bad[0]] * base, f)
             raise PowerFlowNotConverged(
                 f"AC power flow of scenario {scenario_id!r} did not converge at step {step} "
-                f"within {max_iter} iterations (tolerance {tol_mva} MVA, batched engine)",
+                f"within {max_iter} iterations (tolerance {tol_mva} MVA, batched engine){detail}",
                 scenario=scenario_id,
                 step=step,
             )
@@ -547,12 +567,14 @@ def _solve_runpp(net, inj, inv, qcfg, scenario_id, tol_mva, max_iter) -> PowerFl
         net.sgen["q_mvar"] = sq
         net.storage["q_mvar"] = -stq  # pandapower storage: load convention
 
+    from mpvbench.simulate import _batched as bt
+
     k_mat = np.zeros((len(inv.element), len(inv.element)))
+    qv_points = (qcfg.v1_pu, qcfg.v2_pu, qcfg.v3_pu, qcfg.v4_pu)
+    q_tol = _RUNPP_Q_TOL_REL * inv.sn_mva
     if qcfg.mode == "qv" and len(inv.element):
         # voltage sensitivity of the inverters' buses to their q (only to speed up the outer loop;
         # convergence is judged on runpp's voltages alone)
-        from mpvbench.simulate import _batched as bt
-
         model = bt.build_model(net)
         el_bus = np.array(
             [model.elem_bus[tab][el] for tab, el in zip(inv.table, inv.element)], dtype=np.int64
@@ -600,22 +622,35 @@ def _solve_runpp(net, inj, inv, qcfg, scenario_id, tol_mva, max_iter) -> PowerFl
                 set_q(q)
                 run()
                 vm_c = net.res_bus.vm_pu.to_numpy()[inv_bus] + inv.vm_err_pu[t]
-                f, slope = _qv_and_slope(vm_c, qcfg, inv.q_max_mvar, inv.cap_mvar[t])
+                f = _qv(vm_c, qcfg, inv.q_max_mvar, inv.cap_mvar[t])
                 f = np.where(inv_active, f, 0.0)
                 res = np.abs(f - q)
-                if np.all(res < _RUNPP_Q_TOL_REL * inv.sn_mva):
+                if np.all(res < q_tol):
                     break
                 if outer == _RUNPP_MAX_OUTER:
+                    detail = _qv_detail(net, inv, np.arange(len(q)), vm_c, q, f)
                     raise PowerFlowNotConverged(
                         f"Q(V) loop of scenario {scenario_id!r} did not converge at step {t} "
-                        f"(runpp engine, {_RUNPP_MAX_OUTER} outer iterations)",
+                        f"(runpp engine, {_RUNPP_MAX_OUTER} outer iterations){detail}",
                         scenario=scenario_id,
                         step=t,
                     )
-                # quasi-Newton step on q - f(|V(q)|) = 0 with d|V_i|/dq_j ~ K_ij / |V_j|
+                # next q: the piecewise-linear model q = f(|V| + K'(q_new - q)) solved exactly
                 vm_now = net.res_bus.vm_pu.to_numpy()[inv_bus]
-                jac = np.eye(len(q)) - slope[:, None] * k_mat / vm_now[None, :]
-                q = q + np.linalg.solve(jac, f - q)
+                a_off = vm_c - k_mat @ (q / vm_now)
+                cap_t = np.where(inv_active, inv.cap_mvar[t], 0.0)
+                q = q.copy()
+                bt.solve_qv_model(
+                    a_off,
+                    k_mat,
+                    vm_now,
+                    q,
+                    inv.q_max_mvar,
+                    cap_t,
+                    *qv_points,
+                    1e-3 * float(q_tol.min()),
+                    1000,
+                )
         out["vm"][t] = net.res_bus.vm_pu.to_numpy()
         out["va"][t] = net.res_bus.va_degree.to_numpy()
         out["ll"][t] = net.res_line.loading_percent.to_numpy()
