@@ -84,8 +84,22 @@ def summary_table(result) -> str:
     type=click.Choice(["all", "metrics"]),
     help="'metrics' skips the per-step tables [default: the study's setting].",
 )
-@click.option("--overwrite", is_flag=True, help="Replace a non-empty results folder.")
-def simulate_command(study, case, steps, store_path, out, workers, outputs, overwrite):
+@click.option(
+    "--scheduler",
+    metavar="ADDRESS",
+    help="Run the scenarios on a Dask distributed cluster (e.g. tcp://10.0.0.5:8786); workers "
+    "need mpvbench and the --out folder (and store) at the same path. Overrides --workers.",
+)
+@click.option("--overwrite", is_flag=True, help="Replace what the results folder holds.")
+@click.option(
+    "--resume",
+    is_flag=True,
+    help="Require an interrupted run of this study in --out and finish it (without the flag a "
+    "run of the same study there is resumed too).",
+)
+def simulate_command(
+    study, case, steps, store_path, out, workers, outputs, scheduler, overwrite, resume
+):
     """Run a grid-impact study and write its results folder.
 
     STUDY is a TOML study file (see examples/study.toml): a [base] scenario and a [sweep] of
@@ -93,9 +107,15 @@ def simulate_command(study, case, steps, store_path, out, workers, outputs, over
     scenario; the full tables are in the results folder (scenarios.parquet, metrics.parquet,
     bus/line/trafo/element/storage.parquet, zones.parquet, study.toml, grids/*.json).
 
+    Every finished scenario is committed at once: an interrupted run (Ctrl-C, a crash, a lost
+    machine) resumes where it stopped when it is started again with the same --out; a different
+    study in that folder is refused with what differs.
+
     \b
     Examples:
       mpvbench simulate examples/study.toml --out results/demo
+      mpvbench simulate examples/study.toml --out results/demo --resume
+      mpvbench simulate examples/study.toml --scheduler tcp://10.0.0.5:8786
       mpvbench simulate --case 2 --out results/case2
       mpvbench simulate --case 1 --steps 96 --workers 2 --outputs metrics
     """
@@ -112,7 +132,23 @@ def simulate_command(study, case, steps, store_path, out, workers, outputs, over
     store = _resolve_store(store_path, needed=needed)
     out_path = Path(out) if out else Path("results") / config.name
     result = run_study(
-        config, store=store, out=out_path, workers=workers, outputs=outputs, overwrite=overwrite
+        config,
+        store=store,
+        out=out_path,
+        workers=workers,
+        scheduler=scheduler,
+        outputs=outputs,
+        overwrite=overwrite,
+        resume=True if resume else None,
     )
     click.echo(summary_table(result))
-    click.echo(f"{len(result.metrics)} scenarios written to {result.path}", err=True)
+    if result.n_computed == 0:
+        click.echo(f"{result.path} already holds this study; nothing to run", err=True)
+    elif result.n_computed < len(result.metrics):
+        click.echo(
+            f"resumed: {result.n_computed} of {len(result.metrics)} scenarios run now, all "
+            f"written to {result.path}",
+            err=True,
+        )
+    else:
+        click.echo(f"{len(result.metrics)} scenarios written to {result.path}", err=True)

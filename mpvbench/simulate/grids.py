@@ -35,6 +35,7 @@ __all__ = [
     "STEP_MINUTES",
     "N_PROFILE_STEPS",
     "load_grid",
+    "copy_net",
     "is_simbench_code",
     "profile_timestamps",
     "step_index",
@@ -78,7 +79,9 @@ def load_grid(name_or_path: str | Path) -> pandapowerNet:
     """Load a SimBench LV grid by its code, or a pandapower net from a JSON file.
 
     SimBench nets are read once per process (offline, from the data shipped with ``simbench``)
-    and every call returns an independent deep copy, so callers may modify it freely.
+    and every call returns an independent copy of every table (:func:`copy_net`), so callers may
+    modify the tables freely; only the profile year (``net.profiles``) is shared between copies
+    and must be treated as read-only.
 
     Parameters
     ----------
@@ -98,7 +101,7 @@ def load_grid(name_or_path: str | Path) -> pandapowerNet:
     """
     name = str(name_or_path)
     if is_simbench_code(name):
-        return copy.deepcopy(_simbench_net(name))
+        return copy_net(_simbench_net(name))
     path = Path(name)
     if path.suffix.lower() == ".json" or path.exists():
         if not path.is_file():
@@ -113,6 +116,25 @@ def load_grid(name_or_path: str | Path) -> pandapowerNet:
         f"unknown grid {name!r}: give a pandapower JSON file or one of the SimBench codes "
         + ", ".join(SIMBENCH_LV_CODES)
     )
+
+
+def copy_net(net: pandapowerNet) -> pandapowerNet:
+    """A copy of ``net`` whose tables can be changed freely; ``net.profiles`` frames are shared.
+
+    ``copy.deepcopy`` of a SimBench net spends most of its time on the profile year (35 136 rows
+    per profile table, never changed by a simulation); this copies every other table and value and
+    shares the profile frames (the ``profiles`` dict itself is new, so replacing an entry does not
+    touch the source).
+    """
+    new = copy.copy(net)
+    for key, value in net.items():
+        if key == "profiles" and isinstance(value, dict):
+            new[key] = dict(value)
+        elif isinstance(value, pd.DataFrame):
+            new[key] = value.copy()
+        elif isinstance(value, (dict, list, set)):
+            new[key] = copy.deepcopy(value)
+    return new
 
 
 def profile_timestamps(time_labels: pd.Series | None = None) -> pd.DatetimeIndex:

@@ -11,7 +11,10 @@ others alone.
 
 from __future__ import annotations
 
+import functools
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -21,7 +24,14 @@ from mpvbench.errors import ConfigError
 from mpvbench.simulate.bes import BesResult, add_pv_at_bes_buses, draw_bes_params
 from mpvbench.simulate.config import ScenarioConfig
 from mpvbench.simulate.engine import ControlledInverters, Injections
-from mpvbench.simulate.grids import STEP_MINUTES, grid_profiles, load_grid, step_index
+from mpvbench.simulate.grids import (
+    STEP_MINUTES,
+    copy_net,
+    grid_profiles,
+    is_simbench_code,
+    load_grid,
+    step_index,
+)
 from mpvbench.simulate.mpv_profiles import (
     fill_missing,
     mpv_power_w,
@@ -67,7 +77,11 @@ class Scenario:
     ``info`` holds diagnostics: ``profile_source`` used ("store" or "simbench"), ``zone_profiles``
     (zone -> profile id), ``mpv_fallback_steps`` (store steps filled from SimBench, summed over
     zones), ``gamma2_wp`` actually used, ``alpha_target_reached`` (None without a target) and
-    ``pv_at_bes_sgens`` (indices of the added PV sgens).
+    ``pv_at_bes_sgens`` (indices of the added PV sgens) and ``seconds`` (wall time of the build
+    without the BES dispatch, and of the dispatch [s]; for benchmarks, never written to results).
+
+    Tables other than ``load``, ``sgen`` and ``storage`` are copies of a per-grid template; the
+    SimBench profile year ``net.profiles`` is shared between the scenarios of a grid (read-only).
     """
 
     config: ScenarioConfig
@@ -164,6 +178,67 @@ def _mpv_per_wp(
     return per_wp, info
 
 
+_PREPARED_CACHE_SIZE = 8
+_WINDOW_CACHE_SIZE = 8
+_window_cache: dict[tuple, dict] = {}
+
+
+def _grid_key(grid: str, pv_at_bes_buses: bool) -> tuple:
+    """Cache key of a grid: the SimBench code, or a JSON file's path, size and modification time."""
+    if is_simbench_code(grid):
+        return (grid, pv_at_bes_buses)
+    path = Path(grid)
+    try:
+        st = path.stat()
+    except OSError:
+        return (grid, pv_at_bes_buses, None)
+    return (str(path.resolve()), pv_at_bes_buses, st.st_size, st.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=_PREPARED_CACHE_SIZE)
+def _prepared_grid(key: tuple) -> tuple[Any, pd.Series, list]:
+    """The grid with its PV systems at BES buses and its feeder zones, built once per grid.
+
+    Every scenario of a grid starts from a :func:`copy_net` of this template (no deep copy of the
+    SimBench net, no ``create_sgen`` per scenario): only MPVs, injections and parameters differ.
+    """
+    grid, pv_at_bes_buses = key[0], key[1]
+    net = load_grid(grid)
+    if len(net.sgen) and (net.sgen["type"].astype(str) == MPV_TYPE).any():
+        raise ConfigError(
+            f"grid {grid!r} already has MPV sgens (a scenario's saved grid?): give the "
+            "original grid; MPVs are placed from beta, gamma1 and gamma2"
+        )
+    zones = feeder_zones(net)
+    pv_at_bes = add_pv_at_bes_buses(net) if pv_at_bes_buses else []
+    return net, zones, list(pv_at_bes)
+
+
+def _window_profiles(key: tuple, net, n_template_sgen: int, start_step: int, n_steps: int) -> dict:
+    """:func:`grid_profiles` of the template's elements (cached per grid and window), with zero
+    columns for the MPVs that ``net`` appends to the template's sgens (their powers are set from
+    the MPV profiles later)."""
+    wkey = (key, start_step, n_steps)
+    prof = _window_cache.get(wkey)
+    if prof is None:
+        template = _prepared_grid(key)[0]
+        prof = grid_profiles(template, start_step=start_step, n_steps=n_steps)
+        if len(_window_cache) >= _WINDOW_CACHE_SIZE:
+            _window_cache.pop(next(iter(_window_cache)))
+        _window_cache[wkey] = prof
+    n_extra = len(net.sgen) - n_template_sgen
+    sgen = prof["sgen_p_mw"]
+    if n_extra:
+        sgen = np.hstack([sgen, np.zeros((n_steps, n_extra))])
+    return {
+        "timestamps": prof["timestamps"],
+        "load_p_mw": prof["load_p_mw"].copy(),
+        "load_q_mvar": prof["load_q_mvar"].copy(),
+        "sgen_p_mw": np.ascontiguousarray(sgen, dtype=float).copy(),
+        "storage_p_mw": prof["storage_p_mw"].copy(),
+    }
+
+
 def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
     """Assemble one scenario.
 
@@ -192,18 +267,16 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
         )
     dt_h = config.step_minutes / 60.0
     rngs = scenario_rngs(config.seed)
-    net = load_grid(config.grid)
-    if len(net.sgen) and (net.sgen["type"].astype(str) == MPV_TYPE).any():
-        raise ConfigError(
-            f"grid {config.grid!r} already has MPV sgens (a scenario's saved grid?): give the "
-            "original grid; MPVs are placed from beta, gamma1 and gamma2"
-        )
-    zones = feeder_zones(net)
-    pv_at_bes = add_pv_at_bes_buses(net) if config.pv_at_bes_buses else []
+    t_start = time.perf_counter()
+    key = _grid_key(config.grid, config.pv_at_bes_buses)
+    template, zones, pv_at_bes = _prepared_grid(key)
+    net = copy_net(template)
+    zones = zones.copy()
+    n_template_sgen = len(net.sgen)
     sites = choose_mpv_buses(net, beta=config.beta, rng=rngs["placement"])
     mpv = add_mpvs(net, sites, zones, gamma1_w=config.gamma1_w, gamma2_wp=config.gamma2_wp)
     start_step = step_index(config.start, n_steps=config.n_steps)
-    prof = grid_profiles(net, start_step=start_step, n_steps=config.n_steps)
+    prof = _window_profiles(key, net, n_template_sgen, start_step, config.n_steps)
     timestamps = prof["timestamps"]
     load_p, load_q = prof["load_p_mw"], prof["load_q_mvar"]
     sgen_p = prof["sgen_p_mw"]
@@ -259,6 +332,7 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
     sgen_p[:, ~net.sgen.in_service.to_numpy(bool)] = 0.0
 
     params = draw_bes_params(net.storage, config.bes, rngs["bes"])
+    t_dispatch = time.perf_counter()
     bes = dispatch(
         config.strategy,
         net=net,
@@ -270,6 +344,7 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
         bes=config.bes,
         dt_h=dt_h,
     )
+    t_dispatch = time.perf_counter() - t_dispatch
     bes.params.index = net.storage.index
     storage_p = bes.storage_p_mw
     storage_p[:, ~net.storage.in_service.to_numpy(bool)] = 0.0
@@ -279,6 +354,10 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
         sgen_p_mw=np.ascontiguousarray(sgen_p),
         storage_p_mw=np.ascontiguousarray(storage_p),
     )
+    info["seconds"] = {
+        "build": time.perf_counter() - t_start - t_dispatch,
+        "dispatch": t_dispatch,
+    }
     return Scenario(
         config=config,
         net=net,

@@ -33,6 +33,10 @@ Results folder
     ``scenario_id, bus, zone``: the feeder control zone of every bus (-1: substation side).
 ``study.toml``
     The study as run (``mpvbench simulate`` reads it back).
+``run.json``
+    The identity of the run: the study as plain data, the mpvbench version and the store the MPV
+    profiles came from (``path``, ``profiles_sha256`` — the content hash of the store files the
+    profiles are made from — and ``ingest_ids``; all None/empty without a store).
 ``grids/<scenario_id>.json``
     The scenario's grid (with its MPVs and the PV systems at BES buses) as written by
     ``pandapower.to_json``, before any power flow, without SimBench's profile year
@@ -40,17 +44,34 @@ Results folder
     ``pandapower.runpp`` to reproduce that step.
 
 ``ts`` is the UTC start of the step's interval; ``step`` counts from 0 within a scenario. With
-``outputs="metrics"`` the per-step tables (bus, line, trafo, element, storage) are not written.
-The folder appears complete or not at all: it is written into ``<out>.tmp-<pid>`` beside it and
-renamed when every scenario has finished.
+``outputs="metrics"`` the per-step tables (bus, line, trafo, element, storage) and the grids are
+not written.
+
+Resumable runs
+--------------
+While a study runs, ``<out>/.run/`` holds its identity (``identity.json``), one folder of part
+files per finished scenario (``parts/<scenario_id>/``: its tables, grid and summary, written
+under a temporary name and committed by one rename) and ``manifest.jsonl`` (one line per
+committed scenario). A study that is killed resumes from there when it is run again into the
+same folder; a different study (or store) in that folder is refused with what differs. When
+every scenario is done the parts are merged into the files above in scenario order (per-step
+tables streamed row group by row group) and ``.run`` is removed; ``metrics.parquet`` is the last
+file to appear.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import hashlib
+import itertools
+import json
+import logging
 import os
 import shutil
 import sys
+import tempfile
+import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -62,6 +83,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from mpvbench._faults import checkpoint
 from mpvbench.errors import ConfigError, MpvbenchError, StoreError
 from mpvbench.simulate.config import (
     ScenarioConfig,
@@ -70,6 +92,7 @@ from mpvbench.simulate.config import (
     load_study,
 )
 from mpvbench.simulate.metrics import scenario_metrics
+from mpvbench.store._files import fsync_path
 
 __all__ = [
     "StudyResult",
@@ -79,7 +102,11 @@ __all__ = [
     "open_results",
     "STEP_TABLES",
     "TABLE_SCHEMAS",
+    "store_identity",
+    "step_table_chunks",
 ]
+
+logger = logging.getLogger(__name__)
 
 _TS = pa.timestamp("ns", tz="UTC")
 _KEY = [("scenario_id", pa.string()), ("step", pa.int32()), ("ts", _TS)]
@@ -145,9 +172,12 @@ class ScenarioOutput:
     config: ScenarioConfig
     alpha: float
     metrics: dict[str, Any]
-    tables: dict[str, pd.DataFrame]  # per-step tables (empty with outputs="metrics") and zones
-    grid_json: str
+    # per-step tables (none with outputs="metrics") and zones: a DataFrame, or a function that
+    # yields the table in Arrow chunks (run_scenario: bounded memory for long horizons)
+    tables: dict[str, Any]
+    grid_json: str | Callable[[], str] | None  # None: not written (outputs="metrics")
     details: dict[str, Any] = field(default_factory=dict)  # what the scenario resolved to
+    seconds: dict[str, float] = field(default_factory=dict)  # wall time per phase (benchmarks)
 
 
 # --- one scenario ---------------------------------------------------------------------------------
@@ -174,105 +204,138 @@ def _tile(index: Iterable[int], t: int) -> np.ndarray:
     return np.tile(np.asarray(list(index), dtype=np.int64), t)
 
 
-def step_tables(scenario: Any, result: Any) -> dict[str, pd.DataFrame]:
-    """The per-step tables of one scenario (see the module docstring for columns and signs)."""
+#: steps per chunk of the per-step tables (bounds the memory of writing a long scenario)
+TABLE_CHUNK_STEPS = 2048
+
+
+def _chunk_tables(scenario: Any, result: Any, name: str, sl: slice) -> pa.Table:
+    """One per-step table of the steps ``sl`` of a scenario, as an Arrow table."""
     sid = scenario.config.scenario_id
     net = scenario.net
-    ts = pd.DatetimeIndex(scenario.timestamps)
+    ts = pd.DatetimeIndex(scenario.timestamps)[sl]
     t = len(ts)
-    zones = scenario.zones.reindex(net.bus.index).fillna(-1).astype(np.int64)
-    tables: dict[str, pd.DataFrame] = {}
-    n_bus = len(net.bus)
-    tables["bus"] = pd.DataFrame(
-        _step_frame(
+    schema = TABLE_SCHEMAS[name]
+
+    def block(values) -> np.ndarray:
+        return _block(np.asarray(values)[sl])
+
+    if name == "bus":
+        zones = scenario.zones.reindex(net.bus.index).fillna(-1).astype(np.int64)
+        cols = _step_frame(
             sid,
             ts,
             {
                 "bus": _tile(net.bus.index, t),
-                "vm_pu": _block(result.vm_pu),
-                "va_degree": _block(result.va_degree),
+                "vm_pu": block(result.vm_pu),
+                "va_degree": block(result.va_degree),
                 "zone": _tile(zones.to_numpy(), t),
             },
-            n_bus,
+            len(net.bus),
         )
-    )
-    tables["line"] = pd.DataFrame(
-        _step_frame(
+    elif name == "line":
+        cols = _step_frame(
             sid,
             ts,
             {
                 "line": _tile(net.line.index, t),
-                "loading_percent": _block(result.line_loading_percent),
-                "pl_mw": _block(result.line_pl_mw),
-                "i_ka": _block(result.line_i_ka),
+                "loading_percent": block(result.line_loading_percent),
+                "pl_mw": block(result.line_pl_mw),
+                "i_ka": block(result.line_i_ka),
             },
             len(net.line),
         )
-    )
-    tables["trafo"] = pd.DataFrame(
-        _step_frame(
+    elif name == "trafo":
+        cols = _step_frame(
             sid,
             ts,
             {
                 "trafo": _tile(net.trafo.index, t),
-                "loading_percent": _block(result.trafo_loading_percent),
-                "pl_mw": _block(result.trafo_pl_mw),
+                "loading_percent": block(result.trafo_loading_percent),
+                "pl_mw": block(result.trafo_pl_mw),
             },
             len(net.trafo),
         )
-    )
-    inj = scenario.injections
-    sgen_type = np.where(net.sgen["type"].astype(str).str.upper() == "MPV", "mpv", "pv")
-    parts = []
-    for kind, table, p, q in (
-        ("load", net.load, inj.load_p_mw, inj.load_q_mvar),
-        ("sgen", net.sgen, inj.sgen_p_mw, result.sgen_q_mvar),
-        # the engine reports storage q as injection; pandapower's storage table absorbs positive
-        ("bes", net.storage, inj.storage_p_mw, -np.asarray(result.storage_q_mvar, dtype=float)),
-    ):
-        n = len(table)
-        if n == 0:
-            continue
-        types = np.tile(sgen_type, t) if kind == "sgen" else np.full(t * n, kind, dtype=object)
-        parts.append(
-            pd.DataFrame(
-                _step_frame(
-                    sid,
-                    ts,
-                    {
-                        "element_type": types,
-                        "element": _tile(table.index, t),
-                        "bus": _tile(table.bus.to_numpy(), t),
-                        "p_mw": _block(p),
-                        "q_mvar": _block(q),
-                    },
-                    n,
+    elif name == "element":
+        inj = scenario.injections
+        sgen_type = np.where(net.sgen["type"].astype(str).str.upper() == "MPV", "mpv", "pv")
+        parts = []
+        for kind, table, p, q in (
+            ("load", net.load, inj.load_p_mw, inj.load_q_mvar),
+            ("sgen", net.sgen, inj.sgen_p_mw, result.sgen_q_mvar),
+            # the engine reports storage q as injection; pandapower's storage table absorbs
+            ("bes", net.storage, inj.storage_p_mw, -np.asarray(result.storage_q_mvar, float)),
+        ):
+            n = len(table)
+            if n == 0:
+                continue
+            types = np.tile(sgen_type, t) if kind == "sgen" else np.full(t * n, kind, dtype=object)
+            parts.append(
+                _arrow(
+                    _step_frame(
+                        sid,
+                        ts,
+                        {
+                            "element_type": types,
+                            "element": _tile(table.index, t),
+                            "bus": _tile(table.bus.to_numpy(), t),
+                            "p_mw": block(p),
+                            "q_mvar": block(q),
+                        },
+                        n,
+                    ),
+                    schema,
                 )
             )
+        return pa.concat_tables(parts) if parts else schema.empty_table()
+    elif name == "storage":
+        bes = scenario.bes
+        if not len(net.storage) or bes is None:
+            return schema.empty_table()
+        cols = _step_frame(
+            sid,
+            ts,
+            {
+                "storage": _tile(net.storage.index, t),
+                "bus": _tile(net.storage.bus.to_numpy(), t),
+                "soc": block(bes.soc),
+                "p_mw": block(scenario.injections.storage_p_mw),
+                "e_mwh": block(bes.e_mwh),
+            },
+            len(net.storage),
         )
-    tables["element"] = (
-        pd.concat(parts, ignore_index=True) if parts else _empty_frame(TABLE_SCHEMAS["element"])
-    )
-    n_st = len(net.storage)
-    bes = scenario.bes
-    if n_st and bes is not None:
-        tables["storage"] = pd.DataFrame(
-            _step_frame(
-                sid,
-                ts,
-                {
-                    "storage": _tile(net.storage.index, t),
-                    "bus": _tile(net.storage.bus.to_numpy(), t),
-                    "soc": _block(bes.soc),
-                    "p_mw": _block(inj.storage_p_mw),
-                    "e_mwh": _block(bes.e_mwh),
-                },
-                n_st,
-            )
-        )
-    else:
-        tables["storage"] = _empty_frame(TABLE_SCHEMAS["storage"])
-    return tables
+    else:  # pragma: no cover - callers pass STEP_TABLES only
+        raise ConfigError(f"unknown per-step table {name!r}")
+    return _arrow(cols, schema)
+
+
+def _arrow(columns: dict[str, np.ndarray], schema: pa.Schema) -> pa.Table:
+    arrays = []
+    for f in schema:
+        values = columns[f.name]
+        if f.name == "ts":
+            arrays.append(pa.array(values, type=pa.timestamp("ns")).cast(f.type))
+        else:
+            arrays.append(pa.array(values, type=f.type))
+    return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def step_table_chunks(
+    scenario: Any, result: Any, name: str, chunk_steps: int = TABLE_CHUNK_STEPS
+) -> Iterator[pa.Table]:
+    """The per-step table ``name`` of one scenario in Arrow tables of ``chunk_steps`` steps."""
+    n = len(scenario.timestamps)
+    for start in range(0, n, chunk_steps):
+        yield _chunk_tables(scenario, result, name, slice(start, min(n, start + chunk_steps)))
+
+
+def step_tables(scenario: Any, result: Any) -> dict[str, pd.DataFrame]:
+    """The per-step tables of one scenario (see the module docstring for columns and signs)."""
+    out = {}
+    for name in STEP_TABLES:
+        chunks = list(step_table_chunks(scenario, result, name))
+        table = pa.concat_tables(chunks) if chunks else TABLE_SCHEMAS[name].empty_table()
+        out[name] = table.to_pandas()
+    return out
 
 
 def zones_table(scenario: Any) -> pd.DataFrame:
@@ -307,18 +370,24 @@ def grid_to_json(net: Any) -> str:
 
     ``net.profiles`` (the whole year of every SimBench profile, about 11 MB per grid) is left out:
     the injections of every simulated step are in ``element.parquet``, and the profiles ship with
-    simbench.
+    simbench. The text is the same for the same grid and seed in every run (pandapower's own
+    bookkeeping of the last power flow, which has no place in a saved input grid, is left out).
     """
     import pandapower as pp
 
-    profiles = net.get("profiles") if hasattr(net, "get") else None
-    if profiles is None:
-        return pp.to_json(net)
-    net["profiles"] = {}
+    saved = {}
+    for key in list(net.keys()):
+        if key == "profiles" or (isinstance(key, str) and key.startswith(("res_", "_"))):
+            saved[key] = net[key]
     try:
+        net["profiles"] = {}
+        for key in saved:
+            if key != "profiles" and key in net:
+                del net[key]
         return pp.to_json(net)
     finally:
-        net["profiles"] = profiles
+        for key, value in saved.items():
+            net[key] = value
 
 
 def run_scenario(
@@ -333,16 +402,23 @@ def run_scenario(
     store : Store or path, optional
         Source of MPV profiles (see :func:`mpvbench.simulate.scenario.build_scenario`).
     outputs : {"all", "metrics"}
-        ``"metrics"``: skip the per-step tables.
+        ``"metrics"``: skip the per-step tables and the grid JSON.
+
+    Returns
+    -------
+    ScenarioOutput
+        Its per-step tables are produced lazily (chunk by chunk) when they are written.
     """
     from mpvbench.simulate.engine import solve_timeseries
     from mpvbench.simulate.scenario import build_scenario
 
     scenario = build_scenario(config, store=_open_store(store))
-    grid_json = grid_to_json(scenario.net)
+    info = getattr(scenario, "info", {}) or {}
+    seconds = dict(info.get("seconds", {}))
     # the engine's own stream (voltage measurement error): a spawn key far from the children
     # 0, 1, ... that the scenario's components draw from the same seed
     rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(ENGINE_SPAWN_KEY,)))
+    t0 = time.perf_counter()
     result = solve_timeseries(
         scenario.net,
         scenario.injections,
@@ -352,9 +428,15 @@ def run_scenario(
         rng=rng,
         scenario_id=config.scenario_id,
     )
-    tables = step_tables(scenario, result) if outputs == "all" else {}
+    seconds["power_flow"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    metrics = scenario_metrics(scenario, result)
+    seconds["metrics"] = time.perf_counter() - t0
+    tables: dict[str, Any] = {}
+    if outputs == "all":
+        for name in STEP_TABLES:
+            tables[name] = functools.partial(step_table_chunks, scenario, result, name)
     tables["zones"] = zones_table(scenario)
-    info = getattr(scenario, "info", {}) or {}
     return ScenarioOutput(
         config=config,
         alpha=float(scenario.alpha),
@@ -363,18 +445,14 @@ def run_scenario(
             "profile_source_used": str(info.get("profile_source", "")),
             "gamma2_wp_used": float(info.get("gamma2_wp", config.gamma2_wp)),
         },
-        metrics=scenario_metrics(scenario, result),
+        metrics=metrics,
         tables=tables,
-        grid_json=grid_json,
+        grid_json=(lambda: grid_to_json(scenario.net)) if outputs == "all" else None,
+        seconds=seconds,
     )
 
 
-def _run_scenario_job(args: tuple[ScenarioConfig, Any, str]) -> ScenarioOutput:
-    config, store, outputs = args
-    return run_scenario(config, store=store, outputs=outputs)
-
-
-# --- the results -----------------------------------------------------------------------------------
+# --- part files of one scenario ---------------------------------------------------------------------
 
 
 def _scenario_row(output: ScenarioOutput) -> dict[str, Any]:
@@ -385,6 +463,79 @@ def _scenario_row(output: ScenarioOutput) -> dict[str, Any]:
 
 def _table(frame: pd.DataFrame, schema: pa.Schema) -> pa.Table:
     return pa.Table.from_pandas(frame[schema.names], schema=schema, preserve_index=False)
+
+
+def _plain(value: Any) -> Any:
+    """A JSON value for a metric or parameter (numpy scalars to Python; NaN kept as NaN)."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, pd.Timestamp):
+        return value.isoformat()
+    return value
+
+
+def _write_parts(output: ScenarioOutput, parts: Path, outputs: Outputs) -> dict[str, Any]:
+    """Write one scenario's part files and commit them with one rename; returns its summary.
+
+    The files go to ``parts/<id>.tmp-<pid>-<n>/`` and the folder is renamed to ``parts/<id>/``
+    when every file is flushed: a crash leaves either no part folder or a complete one.
+    """
+    sid = output.config.scenario_id
+    t0 = time.perf_counter()
+    tmp = parts / f"{sid}.tmp-{os.getpid()}-{next(_TMP_COUNTER)}"
+    tmp.mkdir(parents=True)
+    names = list(STEP_TABLES) + ["zones"] if outputs == "all" else ["zones"]
+    for name in names:
+        source = output.tables.get(name)
+        schema = TABLE_SCHEMAS[name]
+        with pq.ParquetWriter(tmp / f"{name}.parquet", schema) as writer:
+            if source is None:
+                pass
+            elif isinstance(source, pd.DataFrame):
+                if len(source):
+                    writer.write_table(_table(source, schema))
+            else:
+                for chunk in source():
+                    if chunk.num_rows:
+                        writer.write_table(chunk)
+        checkpoint(f"simulate: part {name} of {sid} written")
+    if outputs == "all" and output.grid_json is not None:
+        text = output.grid_json() if callable(output.grid_json) else output.grid_json
+        (tmp / "grid.json").write_text(text, encoding="utf-8")
+    seconds = dict(output.seconds)
+    seconds["writing"] = time.perf_counter() - t0
+    summary = {
+        "scenario_id": sid,
+        "row": {k: _plain(v) for k, v in _scenario_row(output).items()},
+        "metrics": {k: _plain(v) for k, v in output.metrics.items()},
+        "seconds": seconds,
+    }
+    (tmp / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
+    for child in tmp.iterdir():
+        fsync_path(child)
+    checkpoint(f"simulate: parts of {sid} flushed")
+    final = parts / sid
+    if final.exists():  # a part folder of an interrupted run that never reached the manifest
+        shutil.rmtree(final)
+    tmp.rename(final)
+    fsync_path(parts)
+    checkpoint(f"simulate: parts of {sid} committed")
+    return summary
+
+
+_TMP_COUNTER = itertools.count()
+
+
+def _scenario_job(args: tuple[ScenarioConfig, Any, str, str]) -> dict[str, Any]:
+    """Run one scenario and write its part files (in a worker process or on a Dask worker)."""
+    config, store, outputs, parts = args
+    output = run_scenario(config, store=store, outputs=outputs)
+    return _write_parts(output, Path(parts), outputs)
+
+
+# --- the results -----------------------------------------------------------------------------------
 
 
 @dataclass(repr=False)
@@ -401,6 +552,12 @@ class StudyResult:
         One row per scenario (``metrics.parquet``).
     path : Path or None
         The results folder; None when the study ran without ``out`` (tables kept in memory).
+    identity : dict
+        What the study's data came from (``run.json``): store path, profiles' content hash,
+        ingest ids, mpvbench version.
+    n_computed : int
+        Scenarios computed by the call that returned this result (fewer than all on a resume,
+        0 when the folder already held the finished study).
     """
 
     config: StudyConfig
@@ -408,6 +565,8 @@ class StudyResult:
     metrics: pd.DataFrame
     path: Path | None = None
     _tables: dict[str, pd.DataFrame] = field(default_factory=dict, repr=False)
+    identity: dict[str, Any] = field(default_factory=dict)
+    n_computed: int = 0
 
     def __repr__(self) -> str:
         where = str(self.path) if self.path is not None else "in memory"
@@ -454,14 +613,14 @@ class StudyResult:
 
     def grid(self, scenario_id: str):
         """The saved pandapower grid of a scenario (needs a results folder)."""
-        import pandapower as pp
+        from mpvbench.simulate.grids import load_grid
 
         if self.path is None:
             raise MpvbenchError("grids are kept only in a results folder: run with out=...")
         path = self.path / "grids" / f"{scenario_id}.json"
         if not path.is_file():
             raise MpvbenchError(f"no grid for scenario {scenario_id!r} in {self.path}")
-        return pp.from_json(str(path))
+        return load_grid(path)
 
     def sql(self, query: str) -> pd.DataFrame:
         """Run DuckDB SQL over the folder's tables, each a view named after its file."""
@@ -472,9 +631,11 @@ class StudyResult:
         con = duckdb.connect()
         try:
             for file in sorted(self.path.glob("*.parquet")):
-                con.execute(
-                    f"CREATE VIEW {file.stem} AS SELECT * FROM read_parquet('{file.as_posix()}')"
-                )
+                # identifiers and the path are quoted, never pasted in: a folder may be named
+                # anything (quotes, semicolons)
+                view = '"' + file.stem.replace('"', '""') + '"'
+                literal = "'" + file.resolve().as_posix().replace("'", "''") + "'"
+                con.execute(f"CREATE VIEW {view} AS SELECT * FROM read_parquet({literal})")
             return con.execute(query).df()
         finally:
             con.close()
@@ -486,115 +647,277 @@ def open_results(path: str | os.PathLike[str]) -> StudyResult:
     for name in ("study.toml", "scenarios.parquet", "metrics.parquet"):
         if not (path / name).is_file():
             raise MpvbenchError(f"{path} is not a results folder: {name} is missing")
+    identity = {}
+    if (path / "run.json").is_file():
+        identity = json.loads((path / "run.json").read_text(encoding="utf-8"))
     return StudyResult(
         config=load_study(path / "study.toml"),
         scenarios=pd.read_parquet(path / "scenarios.parquet"),
         metrics=pd.read_parquet(path / "metrics.parquet"),
         path=path,
+        identity=identity,
     )
 
 
-class _Writer:
-    """Streams scenario outputs into Parquet files (one row group per scenario)."""
+# --- identity of a run ---------------------------------------------------------------------------
 
-    def __init__(self, folder: Path | None, outputs: Outputs):
-        self.folder = folder
-        self.outputs = outputs
-        self.scenario_rows: list[dict[str, Any]] = []
-        self.metric_rows: list[dict[str, Any]] = []
-        self.frames: dict[str, list[pd.DataFrame]] = {}
-        self.writers: dict[str, pq.ParquetWriter] = {}
-        names = list(TABLE_SCHEMAS) if outputs == "all" else ["zones"]
-        self.names = names
-        if folder is not None:
-            (folder / "grids").mkdir(parents=True)
-            for name in names:
-                self.writers[name] = pq.ParquetWriter(
-                    folder / f"{name}.parquet", TABLE_SCHEMAS[name]
-                )
+_RUN_DIR = ".run"  # the unfinished run inside a results folder
+_RESULT_ENTRIES = (
+    "scenarios.parquet",
+    "metrics.parquet",
+    *(f"{n}.parquet" for n in TABLE_SCHEMAS),
+    "study.toml",
+    "run.json",
+    "grids",
+)
 
-    def add(self, output: ScenarioOutput) -> None:
-        self.scenario_rows.append(_scenario_row(output))
-        self.metric_rows.append(output.metrics)
-        for name in self.names:
-            frame = output.tables[name]
-            if self.folder is None:
-                self.frames.setdefault(name, []).append(frame)
-            elif len(frame):
-                self.writers[name].write_table(_table(frame, TABLE_SCHEMAS[name]))
-        if self.folder is not None:
-            sid = output.config.scenario_id
-            (self.folder / "grids" / f"{sid}.json").write_text(output.grid_json, encoding="utf-8")
 
-    def close(self) -> None:
-        for writer in self.writers.values():
-            writer.close()
-        self.writers = {}
+def store_identity(store: Any) -> dict[str, Any]:
+    """Path, content hash of the data MPV profiles are made from, and ingest ids of a store.
 
-    def finish(self, config: StudyConfig) -> StudyResult:
-        self.close()
-        scenarios = pd.DataFrame(self.scenario_rows)
-        metrics = pd.DataFrame(self.metric_rows)
-        tables: dict[str, pd.DataFrame] = {}
-        if self.folder is not None:
-            scenarios.to_parquet(self.folder / "scenarios.parquet", index=False)
-            metrics.to_parquet(self.folder / "metrics.parquet", index=False)
-            from mpvbench import __version__
+    ``profiles_sha256`` hashes the committed files of the store's ``profiles`` table when it has
+    one, else of ``readings`` and ``systems`` (what profiles are built from), in manifest order;
+    None without a store.
+    """
+    if store is None:
+        return {"path": None, "profiles_sha256": None, "ingest_ids": []}
+    root = Path(getattr(store, "path", store))
+    manifest = getattr(store, "manifest", None)
+    if manifest is None:  # an object that is not a Store (tests): no files to hash
+        return {"path": str(root), "profiles_sha256": None, "ingest_ids": []}
+    tables = ["profiles"] if manifest.get("profiles") else ["readings", "systems"]
+    digest = hashlib.sha256()
+    for table in tables:
+        entries = manifest.get(table) or []
+        entries = [entries] if isinstance(entries, str) else entries
+        for rel in entries:
+            if not rel:
+                continue
+            digest.update(f"\x1e{table}\x1f{rel}\x1f".encode())
+            with open(root / rel, "rb") as fh:
+                for block in iter(lambda: fh.read(1 << 20), b""):
+                    digest.update(block)
+    ingest_ids = sorted(Path(rel).stem for rel in manifest.get("ingests") or [] if rel)
+    return {
+        "path": str(root.resolve()),
+        "profiles_sha256": digest.hexdigest(),
+        "profiles_tables": tables,
+        "ingest_ids": ingest_ids,
+    }
 
-            header = f"# study as run by mpvbench {__version__}\n"
-            (self.folder / "study.toml").write_text(header + config.to_toml(), encoding="utf-8")
-        else:
-            for name, frames in self.frames.items():
-                tables[name] = (
-                    _table(pd.concat(frames, ignore_index=True), TABLE_SCHEMAS[name]).to_pandas()
-                    if frames
-                    else _empty_frame(TABLE_SCHEMAS[name])
-                )
-        return StudyResult(
-            config=config, scenarios=scenarios, metrics=metrics, path=self.folder, _tables=tables
-        )
+
+def _identity_doc(config: StudyConfig, store: Any) -> dict[str, Any]:
+    from mpvbench import __version__
+
+    return {"study": config.to_dict(), "store": store_identity(store), "mpvbench": __version__}
+
+
+def _differences(old: dict[str, Any], new: dict[str, Any], limit: int = 6) -> list[str]:
+    from mpvbench.simulate.config import _flatten
+
+    a, b = _flatten(old), _flatten(new)
+    diffs = []
+    for key in sorted(set(a) | set(b)):
+        if key == "mpvbench":
+            continue
+        if a.get(key, "<unset>") != b.get(key, "<unset>"):
+            diffs.append(f"{key}: {a.get(key, '<unset>')!r} there, {b.get(key, '<unset>')!r} now")
+    if len(diffs) > limit:
+        diffs = diffs[:limit] + [f"and {len(diffs) - limit} more"]
+    return diffs
 
 
 # --- the study -------------------------------------------------------------------------------------
 
 
-def _check_out(out: Path, overwrite: bool) -> None:
-    if out.exists():
-        if not out.is_dir():
-            raise ConfigError(f"results path {out} exists and is not a folder")
-        if any(out.iterdir()) and not overwrite:
+def _read_manifest(run: Path) -> list[str]:
+    """Scenario ids committed to an unfinished run (a torn last line is ignored)."""
+    path = run / "manifest.jsonl"
+    if not path.is_file():
+        return []
+    done = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            done.append(json.loads(line)["scenario_id"])
+        except (ValueError, KeyError, TypeError):
+            continue
+    return done
+
+
+def _append_manifest(run: Path, summary: dict[str, Any]) -> None:
+    line = json.dumps({"scenario_id": summary["scenario_id"], "seconds": summary["seconds"]})
+    with open(run / "manifest.jsonl", "a", encoding="utf-8") as fh:
+        fh.write(line + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+    checkpoint(f"simulate: manifest entry of {summary['scenario_id']}")
+
+
+def _prepare_folder(
+    out: Path, identity: dict[str, Any], *, overwrite: bool, resume: bool | None
+) -> tuple[Path, bool]:
+    """The run folder inside ``out``; True if ``out`` already holds the finished study."""
+    run = out / _RUN_DIR
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"results path {out} exists and is not a folder")
+    held = None  # identity of what the folder holds (an unfinished run or finished results)
+    for candidate in (run / "identity.json", out / "run.json"):
+        if candidate.is_file():
+            try:
+                held = json.loads(candidate.read_text(encoding="utf-8"))
+            except ValueError:
+                held = {"study": "<unreadable>"}
+            finished = candidate.parent == out
+            break
+    if overwrite:
+        if run.exists():
+            shutil.rmtree(run)
+        held = None
+    if held is not None and not overwrite:
+        diffs = _differences(
+            {k: held.get(k) for k in ("study", "store")},
+            {k: identity.get(k) for k in ("study", "store")},
+        )
+        if diffs:
+            state = "the results of" if finished else "an unfinished run of"
             raise ConfigError(
-                f"results folder {out} is not empty; choose another --out or pass overwrite=True "
-                "(--overwrite)"
+                f"results folder {out} holds {state} a different study ({'; '.join(diffs)}); "
+                "choose another --out, or pass --overwrite to replace it"
             )
+        if finished and not run.exists():
+            return run, True
+    elif resume:
+        raise ConfigError(f"nothing to resume in {out}: it holds no run of this study")
+    elif out.exists() and any(p.name != _RUN_DIR for p in out.iterdir()) and not overwrite:
+        raise ConfigError(
+            f"results folder {out} is not empty; choose another --out or pass overwrite=True "
+            "(--overwrite)"
+        )
+    if not (run / "identity.json").is_file():
+        (run / "parts").mkdir(parents=True, exist_ok=True)
+        tmp = run / "identity.json.tmp"
+        tmp.write_text(json.dumps(identity, indent=1), encoding="utf-8")
+        fsync_path(tmp)
+        tmp.rename(run / "identity.json")
+        fsync_path(run)
+        checkpoint("simulate: run started")
+    return run, False
 
 
-def _commit(tmp: Path, out: Path) -> None:
-    """Replace ``out`` by ``tmp`` (both on the same file system)."""
-    old = None
-    if out.exists():
-        old = out.with_name(f"{out.name}.old-{os.getpid()}")
-        out.rename(old)
-    tmp.rename(out)
-    if old is not None:
-        shutil.rmtree(old)
+def _clean_parts(run: Path, done: set[str]) -> None:
+    """Remove part folders that no manifest entry covers (a crash between rename and entry)."""
+    parts = run / "parts"
+    for child in parts.iterdir():
+        if child.name not in done:
+            shutil.rmtree(child, ignore_errors=True)
 
 
-def _outputs_iter(
-    configs: list[ScenarioConfig], store: Any, outputs: Outputs, workers: int
-) -> Iterator[ScenarioOutput]:
-    if workers <= 1 or len(configs) <= 1:
-        opened = _open_store(store)
+def _assemble(
+    run: Path, out: Path, configs: list[ScenarioConfig], config: StudyConfig, identity: dict
+) -> None:
+    """Merge the part files into the results folder, in scenario order; then drop the run."""
+    final = run / "final"
+    parts = run / "parts"
+    if not (final / "COMPLETE").is_file():
+        if final.exists():
+            shutil.rmtree(final)
+        final.mkdir()
+        names = list(TABLE_SCHEMAS) if config.outputs == "all" else ["zones"]
+        for name in names:
+            with pq.ParquetWriter(final / f"{name}.parquet", TABLE_SCHEMAS[name]) as writer:
+                for cfg in configs:
+                    part = pq.ParquetFile(parts / cfg.scenario_id / f"{name}.parquet")
+                    for i in range(part.num_row_groups):
+                        writer.write_table(part.read_row_group(i))
+            checkpoint(f"simulate: {name}.parquet assembled")
+        rows, metrics = [], []
         for cfg in configs:
-            yield run_scenario(cfg, store=opened, outputs=outputs)
+            summary = json.loads((parts / cfg.scenario_id / "summary.json").read_text("utf-8"))
+            rows.append(summary["row"])
+            metrics.append(summary["metrics"])
+        pd.DataFrame(rows).to_parquet(final / "scenarios.parquet", index=False)
+        pd.DataFrame(metrics).to_parquet(final / "metrics.parquet", index=False)
+        if config.outputs == "all":
+            (final / "grids").mkdir()
+            for cfg in configs:
+                src = parts / cfg.scenario_id / "grid.json"
+                if src.is_file():
+                    shutil.copyfile(src, final / "grids" / f"{cfg.scenario_id}.json")
+        from mpvbench import __version__
+
+        header = f"# study as run by mpvbench {__version__}\n"
+        (final / "study.toml").write_text(header + config.to_toml(), encoding="utf-8")
+        (final / "run.json").write_text(json.dumps(identity, indent=1), encoding="utf-8")
+        for child in final.iterdir():
+            if child.is_file():
+                fsync_path(child)
+        (final / "COMPLETE").write_text("", encoding="utf-8")
+        fsync_path(final)
+        checkpoint("simulate: results assembled")
+    # replace what the folder held by the new results, metrics.parquet (what marks a results
+    # folder) last; every step can be repeated after a crash
+    keep = {_RUN_DIR}
+    for child in out.iterdir():
+        if child.name not in keep and not (final / child.name).exists():
+            shutil.rmtree(child) if child.is_dir() else child.unlink()
+    entries = sorted(
+        (p for p in final.iterdir() if p.name != "COMPLETE"),
+        key=lambda p: (p.name == "metrics.parquet", p.name),
+    )
+    for entry in entries:
+        target = out / entry.name
+        if target.is_dir():
+            shutil.rmtree(target)
+        os.replace(entry, target)
+    fsync_path(out)
+    checkpoint("simulate: results in place")
+    shutil.rmtree(run)
+
+
+def _local_jobs(jobs: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            yield _scenario_job(job)
         return
-    if store is not None and not isinstance(store, (str, os.PathLike)):
-        store = getattr(store, "path", store)  # a Store travels to the workers as its path
     import multiprocessing
+    from concurrent.futures import as_completed
 
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold threads
-    with ProcessPoolExecutor(max_workers=min(workers, len(configs)), mp_context=ctx) as pool:
-        yield from pool.map(_run_scenario_job, [(c, store, outputs) for c in configs])
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+        futures = [pool.submit(_scenario_job, job) for job in jobs]
+        try:
+            for future in as_completed(futures):
+                yield future.result()
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+
+
+def _dask_jobs(jobs: list[tuple], scheduler: Any) -> Iterator[dict[str, Any]]:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise ConfigError(
+            "--scheduler needs dask.distributed: pip install 'mpvbench[dask]'"
+        ) from None
+    own = not hasattr(scheduler, "submit")
+    try:
+        client = Client(scheduler, set_as_default=False) if own else scheduler
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"cannot reach the Dask scheduler {scheduler!r}: {exc}") from None
+    try:
+        futures = [
+            client.submit(
+                _scenario_job, job, key=f"mpvbench-{job[0].scenario_id}-{os.getpid()}", pure=False
+            )
+            for job in jobs
+        ]
+        for future in as_completed(futures):
+            yield future.result()
+    finally:
+        if own:
+            client.close()
 
 
 def run_study(
@@ -603,11 +926,20 @@ def run_study(
     store: Any = None,
     out: str | os.PathLike[str] | None = None,
     workers: int = 1,
+    scheduler: Any = None,
     outputs: Outputs | None = None,
     overwrite: bool = False,
+    resume: bool | None = None,
     progress: bool | Callable[[ScenarioOutput], None] | None = None,
 ) -> StudyResult:
     """Run every scenario of a study and collect (and optionally write) the results.
+
+    Each scenario's results are committed on their own as soon as it finishes (its part files,
+    then an entry in the run's manifest), so an interrupted study resumes where it stopped: run
+    it again with the same ``out`` (``resume=None``, the default, resumes whenever the folder
+    holds an unfinished run of the same study and store). The results folder appears when every
+    scenario has finished; the tables are in scenario order whatever order the scenarios finished
+    in, so ``workers``, ``scheduler`` and interruptions do not change a byte of the results.
 
     Parameters
     ----------
@@ -619,14 +951,21 @@ def run_study(
     out : path, optional
         Results folder to write (module docstring). None: keep every table in memory.
     workers : int
-        Number of worker processes; results are identical to ``workers=1``.
+        Number of local worker processes; results are identical to ``workers=1``.
+    scheduler : str or distributed.Client, optional
+        Address of a Dask distributed scheduler (``"tcp://host:8786"``) or a client: the scenarios
+        run on its workers, which need mpvbench installed and ``out`` (and the store) at the same
+        path (a shared file system). Overrides ``workers``.
     outputs : {"all", "metrics"}, optional
         Overrides the study's ``outputs``.
     overwrite : bool
-        Replace a non-empty results folder (only once the new one is complete).
+        Replace what ``out`` holds (only once the new results are complete).
+    resume : bool, optional
+        True: ``out`` must hold a run of this study to resume. None: resume when it does.
     progress : bool or callable, optional
-        A tqdm bar over scenarios (default: when stderr is a terminal), or a function called with
-        each finished :class:`ScenarioOutput`.
+        A tqdm bar with ETA over scenarios (default: when stderr is a terminal), or a function
+        called with each finished :class:`ScenarioOutput` (without its per-step tables when the
+        scenario ran in another process).
 
     Returns
     -------
@@ -635,9 +974,11 @@ def run_study(
     Raises
     ------
     ConfigError
-        Invalid study, unknown grid, or a non-empty ``out`` without ``overwrite``.
+        Invalid study, unknown grid, a non-empty ``out`` without ``overwrite``, or an ``out``
+        holding another study (the message names what differs).
     PowerFlowNotConverged
-        A scenario's power flow did not converge (the study stops; nothing is written).
+        A scenario's power flow did not converge (the study stops; the scenarios committed so far
+        are kept for a resume only if the run was interrupted, not after such an error).
     """
     if not isinstance(config, StudyConfig):
         config = load_study(config)
@@ -650,37 +991,139 @@ def run_study(
     configs = config.scenarios()
     for grid in sorted({c.grid for c in configs}):
         check_grid(grid)
-    out_path = Path(out) if out is not None else None
-    tmp: Path | None = None
-    if out_path is not None:
-        _check_out(out_path, overwrite)
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out_path.with_name(f"{out_path.name}.tmp-{os.getpid()}")
-        if tmp.exists():
-            shutil.rmtree(tmp)
+    opened = _open_store(store)
+    identity = _identity_doc(config, opened)
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="mpvbench-study-") as tmp:
+            result = _run_in(
+                config,
+                configs,
+                store,
+                opened,
+                Path(tmp) / "results",
+                identity,
+                workers=workers,
+                scheduler=scheduler,
+                overwrite=False,
+                resume=None,
+                progress=progress,
+            )
+            names = list(TABLE_SCHEMAS) if config.outputs == "all" else ["zones"]
+            tables = {name: result.table(name) for name in names}
+        return StudyResult(
+            config=config,
+            scenarios=result.scenarios,
+            metrics=result.metrics,
+            path=None,
+            _tables=tables,
+            identity=identity,
+            n_computed=result.n_computed,
+        )
+    return _run_in(
+        config,
+        configs,
+        store,
+        opened,
+        Path(out),
+        identity,
+        workers=workers,
+        scheduler=scheduler,
+        overwrite=overwrite,
+        resume=resume,
+        progress=progress,
+    )
+
+
+def _run_in(
+    config,
+    configs,
+    store,
+    opened,
+    out: Path,
+    identity,
+    *,
+    workers,
+    scheduler,
+    overwrite,
+    resume,
+    progress,
+) -> StudyResult:
+    created = not out.exists()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    run, finished = _prepare_folder(out, identity, overwrite=overwrite, resume=resume)
+    if finished:
+        logger.info("%s already holds the finished study; nothing to run", out)
+        return open_results(out)
+    done = set(_read_manifest(run))
+    _clean_parts(run, done)
+    todo = [c for c in configs if c.scenario_id not in done]
+    if done:
+        logger.info("resuming %s: %d of %d scenarios already done", out, len(done), len(configs))
     callback = progress if callable(progress) else None
     show_bar = (
         progress if isinstance(progress, bool) else (progress is None and sys.stderr.isatty())
     )
-    writer = _Writer(tmp, config.outputs)
+    store_arg = store
+    if store_arg is not None and not isinstance(store_arg, (str, os.PathLike)):
+        store_arg = str(getattr(store_arg, "path", store_arg))
+    parts = str(run / "parts")
     try:
         from tqdm.auto import tqdm
 
         with tqdm(
-            total=len(configs), desc=config.name, unit="scenario", disable=not show_bar
+            total=len(configs),
+            initial=len(configs) - len(todo),
+            desc=config.name,
+            unit="scenario",
+            disable=not show_bar,
         ) as bar:
-            for output in _outputs_iter(configs, store, config.outputs, workers):
-                writer.add(output)
-                if callback is not None:
-                    callback(output)
+            if scheduler is not None:
+                summaries = _dask_jobs(
+                    [(c, store_arg, config.outputs, parts) for c in todo], scheduler
+                )
+            elif workers <= 1 or len(todo) <= 1:
+                summaries = _serial_jobs(todo, opened, config.outputs, run / "parts", callback)
+            else:
+                summaries = _local_jobs(
+                    [(c, store_arg, config.outputs, parts) for c in todo], workers
+                )
+            by_id = {c.scenario_id: c for c in todo}
+            for summary in summaries:
+                _append_manifest(run, summary)
+                if callback is not None and not summary.get("_called"):
+                    cfg = by_id[summary["scenario_id"]]
+                    callback(
+                        ScenarioOutput(
+                            config=cfg,
+                            alpha=float(summary["row"]["alpha"]),
+                            metrics=summary["metrics"],
+                            tables={},
+                            grid_json=None,
+                            seconds=summary["seconds"],
+                        )
+                    )
                 bar.update(1)
-        result = writer.finish(config)
-        if out_path is not None and tmp is not None:
-            _commit(tmp, out_path)
-            result.path = out_path
-        return result
-    except BaseException:
-        writer.close()
-        if tmp is not None and tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
+        _assemble(run, out, configs, config, identity)
+    except MpvbenchError:
+        # a deterministic failure (a power flow without solution, bad data): a resume would
+        # fail the same way, so nothing is kept
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        else:
+            shutil.rmtree(run, ignore_errors=True)
         raise
+    result = open_results(out)
+    result.n_computed = len(todo)
+    return result
+
+
+def _serial_jobs(
+    todo: list[ScenarioConfig], store: Any, outputs: Outputs, parts: Path, callback
+) -> Iterator[dict[str, Any]]:
+    for cfg in todo:
+        output = run_scenario(cfg, store=store, outputs=outputs)
+        summary = _write_parts(output, parts, outputs)
+        if callback is not None:
+            callback(output)
+            summary["_called"] = True
+        yield summary

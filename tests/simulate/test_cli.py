@@ -82,11 +82,16 @@ def test_case3_short_run_writes_folder_and_summary(runner, tmp_path):
     assert list(metrics.scenario_id) == ["s0001", "s0002", "s0003"]
     assert (metrics.n_steps == 4).all()
     assert len(pd.read_parquet(out / "bus.parquet")) == 3 * 4 * 15
-    # a second run into the same folder needs --overwrite
+    # the same study again: the folder already holds it, nothing to run
     again = runner.invoke(cli, ["simulate", "--case", "3", "--steps", "4", "--out", "res"])
-    assert again.exit_code == 1 and "is not empty" in again.output
+    assert again.exit_code == 0 and "already holds" in again.output
+    # another study into the same folder is refused, naming what differs; --overwrite replaces
+    other = runner.invoke(cli, ["simulate", "--case", "3", "--steps", "3", "--out", "res"])
+    assert other.exit_code == 1 and "different study" in other.output
+    assert "base.n_steps: 4 there, 3 now" in other.output
+    assert other.output.strip().splitlines()[-1].startswith("Error: ")
     ok = runner.invoke(
         cli,
-        ["simulate", "--case", "3", "--steps", "4", "--out", "res", "--overwrite"],
+        ["simulate", "--case", "3", "--steps", "3", "--out", "res", "--overwrite"],
     )
     assert ok.exit_code == 0, ok.output

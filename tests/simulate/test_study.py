@@ -166,7 +166,7 @@ def test_results_folder_contract(fake_engine, tmp_path):
     assert names == sorted(
         [f"{n}.parquet" for n in TABLE_SCHEMAS]
         + ["scenarios.parquet", "metrics.parquet"]
-        + ["study.toml", "grids"]
+        + ["study.toml", "run.json", "grids"]
     )
     assert sorted(p.name for p in (out / "grids").iterdir()) == ["s0001.json", "s0002.json"]
     assert not list(tmp_path.glob("res.tmp-*"))
