@@ -36,6 +36,7 @@ __all__ = [
     "N_PROFILE_STEPS",
     "load_grid",
     "copy_net",
+    "canonical_columns",
     "is_simbench_code",
     "profile_timestamps",
     "step_index",
@@ -72,7 +73,30 @@ def is_simbench_code(name: str) -> bool:
 def _simbench_net(code: str) -> pandapowerNet:
     import simbench
 
-    return simbench.get_simbench_net(code)
+    return canonical_columns(simbench.get_simbench_net(code))
+
+
+def canonical_columns(net: pandapowerNet) -> pandapowerNet:
+    """Put the columns of every table in one order, whatever the process (in place; returns net).
+
+    simbench builds some tables from Python sets, so their column order follows the string hash
+    seed of the process, and with it the text of ``pandapower.to_json``. pandapower's own columns
+    come first in the order of an empty pandapower net, then any further columns sorted by name.
+    """
+    import pandapower as pp
+
+    empty = pp.create_empty_network()
+    for key in list(net.keys()):
+        df = net[key]
+        if not isinstance(df, pd.DataFrame) or (isinstance(key, str) and key.startswith("_")):
+            continue
+        std = list(empty[key].columns) if isinstance(empty.get(key), pd.DataFrame) else []
+        first = [c for c in std if c in df.columns]
+        rest = sorted((c for c in df.columns if c not in set(first)), key=str)
+        order = first + rest
+        if order != list(df.columns):
+            net[key] = df[order]
+    return net
 
 
 def load_grid(name_or_path: str | Path) -> pandapowerNet:

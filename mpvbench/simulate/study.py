@@ -760,6 +760,11 @@ def _prepare_folder(
     run = out / _RUN_DIR
     if out.exists() and not out.is_dir():
         raise ConfigError(f"results path {out} exists and is not a folder")
+    if out.is_dir():
+        for stale in out.glob(f"{_RUN_DIR}-done-*"):  # a finished run's folder being removed
+            shutil.rmtree(stale, ignore_errors=True)
+        if run.is_dir() and not (run / "identity.json").is_file():  # killed while starting
+            shutil.rmtree(run)
     held = None  # identity of what the folder holds (an unfinished run or finished results)
     for candidate in (run / "identity.json", out / "run.json"):
         if candidate.is_file():
@@ -788,7 +793,7 @@ def _prepare_folder(
             return run, True
     elif resume:
         raise ConfigError(f"nothing to resume in {out}: it holds no run of this study")
-    elif out.exists() and any(p.name != _RUN_DIR for p in out.iterdir()) and not overwrite:
+    elif out.exists() and any(out.iterdir()) and not overwrite:
         raise ConfigError(
             f"results folder {out} is not empty; choose another --out or pass overwrite=True "
             "(--overwrite)"
@@ -851,27 +856,31 @@ def _assemble(
         for child in final.iterdir():
             if child.is_file():
                 fsync_path(child)
+        names = sorted(p.name for p in final.iterdir())
+        (final / "ENTRIES.json").write_text(json.dumps(names), encoding="utf-8")
         (final / "COMPLETE").write_text("", encoding="utf-8")
         fsync_path(final)
         checkpoint("simulate: results assembled")
     # replace what the folder held by the new results, metrics.parquet (what marks a results
     # folder) last; every step can be repeated after a crash
-    keep = {_RUN_DIR}
+    entries = json.loads((final / "ENTRIES.json").read_text(encoding="utf-8"))
     for child in out.iterdir():
-        if child.name not in keep and not (final / child.name).exists():
+        if child.name != _RUN_DIR and child.name not in entries:
             shutil.rmtree(child) if child.is_dir() else child.unlink()
-    entries = sorted(
-        (p for p in final.iterdir() if p.name != "COMPLETE"),
-        key=lambda p: (p.name == "metrics.parquet", p.name),
-    )
-    for entry in entries:
-        target = out / entry.name
+    for name in sorted(entries, key=lambda n: (n == "metrics.parquet", n)):
+        entry = final / name
+        if not entry.exists():  # moved before a crash
+            continue
+        target = out / name
         if target.is_dir():
             shutil.rmtree(target)
         os.replace(entry, target)
     fsync_path(out)
     checkpoint("simulate: results in place")
-    shutil.rmtree(run)
+    done = out / f"{_RUN_DIR}-done-{os.getpid()}"
+    os.replace(run, done)
+    checkpoint("simulate: run closed")
+    shutil.rmtree(done)
 
 
 def _local_jobs(jobs: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
@@ -913,7 +922,7 @@ def _dask_jobs(jobs: list[tuple], scheduler: Any) -> Iterator[dict[str, Any]]:
             )
             for job in jobs
         ]
-        for future in as_completed(futures):
+        for future in as_completed(futures, loop=client.loop):
             yield future.result()
     finally:
         if own:
