@@ -12,6 +12,15 @@ VDE-AR-N 4105 on the PV and BES inverters. Built once with ``build_scenario`` an
 3. plain ``run_timeseries`` with ``ConstControl`` and no Q control (second baseline), compared
    with mpvbench without Q control.
 
+Then the study machinery around the engine, measured in the same run:
+
+4. a sweep of 16 scenarios x 960 steps through ``run_study`` (build, dispatch, power flow,
+   metrics, writing: everything a study does per scenario), reported per scenario-step beside the
+   two baselines' per-step cost, with the split of a scenario's time over its phases;
+5. the paper's case 1 (132 scenarios x 9600 steps, metrics only) on two workers, wall time;
+6. one full year (35 136 steps) on 1-LV-semiurb5--2-sw with all outputs, in a child process
+   whose peak RSS is reported (target < 1.5 GB).
+
 Finally one full year (35 136 steps) of a Q(V) scenario on 1-LV-semiurb5--2-sw, timed end to end.
 
 Run: ``.venv/bin/python benchmarks/bench_simulate.py`` (``--quick`` runs the baselines on 24 steps
@@ -243,6 +252,118 @@ def curve_error(sc, vm, q_sg, q_st):
     return float(np.max(np.abs(q - f) / q_max)), float(np.abs(q).max())
 
 
+PHASES = ("build", "dispatch", "power_flow", "metrics", "writing")
+
+
+def sweep_section(der_s_per_step: float, cc_s_per_step: float) -> None:
+    """16 x 960 through run_study, per scenario-step against the baselines' per-step cost."""
+    import tempfile
+
+    from mpvbench.simulate.config import QControlConfig, ScenarioConfig, StudyConfig
+    from mpvbench.simulate.study import run_study
+
+    base = ScenarioConfig(
+        scenario_id="base",
+        grid="1-LV-rural1--2-sw",
+        start="2016-06-01",
+        n_steps=960,
+        strategy="PV-BES-2",
+        qcontrol=QControlConfig(mode="qv"),
+    )
+    study = StudyConfig(
+        name="bench-sweep",
+        base=base,
+        sweep={"beta": [0.25, 0.5, 0.75, 1.0], "gamma1_w": [600.0, 800.0, 1000.0, 1200.0]},
+        outputs="metrics",
+    )
+    for outputs in ("metrics", "all"):
+        seconds = []
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            run_study(
+                study,
+                out=f"{tmp}/res",
+                outputs=outputs,
+                progress=lambda o, acc=seconds: acc.append(o.seconds),
+            )
+            wall = time.perf_counter() - t0
+        n = study.n_scenarios * base.n_steps
+        per = wall / n
+        split = {k: np.mean([s.get(k, 0.0) for s in seconds]) for k in PHASES}
+        print(
+            f"\n== sweep {study.n_scenarios} scenarios x {base.n_steps} steps, outputs={outputs!r}, "
+            f"1 worker: {wall:.2f} s = {per * 1e3:.4f} ms per scenario-step"
+        )
+        print(
+            f"ratio per scenario-step: DERController run_timeseries {der_s_per_step / per:,.0f}x, "
+            f"ConstControl run_timeseries {cc_s_per_step / per:,.0f}x "
+            "(baselines: power flow loop only, measured above in this run)"
+        )
+        total = sum(split.values())
+        print(
+            "split of a scenario's time [ms]: "
+            + ", ".join(f"{k} {split[k] * 1e3:.1f}" for k in PHASES)
+            + f" (sum {total * 1e3:.1f}; rest of the {wall / study.n_scenarios * 1e3:.1f} ms "
+            "per scenario: folder set-up, manifest, final merge)"
+        )
+
+
+def case1_section() -> None:
+    import tempfile
+
+    from mpvbench.simulate.cases import case_study
+    from mpvbench.simulate.study import run_study
+
+    study = case_study(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        run_study(study, out=f"{tmp}/case1", workers=2, progress=False)
+        wall = time.perf_counter() - t0
+    print(
+        f"\n== case 1 ({study.n_scenarios} scenarios x {study.base.n_steps} steps, metrics, "
+        f"2 workers): {wall:.1f} s wall (target < 60 s)"
+    )
+
+
+_YEAR_CHILD = """
+import resource, sys, time, warnings
+warnings.filterwarnings("ignore")
+from mpvbench.simulate.config import QControlConfig, ScenarioConfig, StudyConfig
+from mpvbench.simulate.study import run_study
+base = ScenarioConfig(scenario_id="base", grid="1-LV-semiurb5--2-sw", start="2015-12-31 23:00",
+                      n_steps=35136, strategy="PV-BES-2", qcontrol=QControlConfig(mode="qv"))
+t0 = time.perf_counter()
+run_study(StudyConfig(name="year", base=base, outputs="all"), out=sys.argv[1], progress=False)
+print(time.perf_counter() - t0)
+"""
+
+
+def year_rss_section() -> None:
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        done = subprocess.run(
+            [sys.executable, "-c", _YEAR_CHILD, f"{tmp}/year"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        size = sum(
+            os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(tmp) for f in fs
+        )
+    print(
+        f"\n== full year 1-LV-semiurb5--2-sw, 35136 steps, outputs='all', one study in a child "
+        f"process: {float(done.stdout.strip().splitlines()[-1]):.1f} s, peak RSS "
+        f"{rss / 1024:.0f} MiB (target < 1536 MiB; children's maximum, before {before / 1024:.0f} "
+        f"MiB), results folder {size / 2**20:.0f} MiB"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="baselines on 24 steps, no full year")
@@ -338,6 +459,11 @@ def main() -> None:
                 f"{label:14s} vs mpvbench {n:4d} steps: cold {base_ms / (cold / n * 1e3):8.0f}x, "
                 f"warm {base_ms / (warm / n * 1e3):8.0f}x"
             )
+
+    sweep_section(sec_der / n_base, sec_cc / n_base)
+    if not args.quick:
+        case1_section()
+        year_rss_section()
 
     tracemalloc.start()
     solve(sc960, cold=True)

@@ -14,6 +14,7 @@ import importlib
 from typing import Any
 
 from mpvbench.errors import PowerFlowNotConverged
+from mpvbench.simulate._numba_cache import ensure_cache_dir
 from mpvbench.simulate.config import (
     BesConfig,
     NoiseConfig,
@@ -22,6 +23,8 @@ from mpvbench.simulate.config import (
     StudyConfig,
     load_study,
 )
+
+ensure_cache_dir()  # before any numba kernel of the package is defined
 
 __all__ = [
     "run_study",

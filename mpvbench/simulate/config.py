@@ -273,6 +273,14 @@ class StudyConfig:
             sweep[key] = tuple(values)
         _raise_if(errors)
         object.__setattr__(self, "sweep", sweep)
+        n_points = math.prod(len(v) for v in sweep.values())
+        limit = max_scenarios()
+        if n_points * self.repeats > limit:
+            raise ConfigError(
+                f"the study has {n_points * self.repeats:,} scenarios ({n_points:,} sweep points x "
+                f"{self.repeats:,} repeats), more than the limit of {limit:,}; if that is "
+                "intended, raise it with the environment variable MPVBENCH_MAX_SCENARIOS"
+            )
         # validate every sweep point now, so that a bad value fails before any simulation runs
         for point in self._points():
             try:
@@ -371,16 +379,89 @@ def load_study(path: str | Path) -> StudyConfig:
     """
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"study file not found: {path}") from None
     except OSError as exc:
         raise ConfigError(f"cannot read study file {path}: {exc.strerror}") from None
+    if len(raw) > MAX_STUDY_FILE_BYTES:
+        raise ConfigError(
+            f"{path}: {len(raw)} bytes, more than a study file can be ({MAX_STUDY_FILE_BYTES})"
+        )
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{path}: not a UTF-8 text file (byte {exc.start} is 0x{raw[exc.start]:02x}); "
+            "save the study file as UTF-8"
+        ) from None
+    depth = _nesting_depth(text)
+    if depth > MAX_TOML_DEPTH:
+        raise ConfigError(
+            f"{path}: arrays or tables nested {depth} deep; a study file needs at most "
+            f"{MAX_TOML_DEPTH}"
+        )
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: arrays or tables nested too deeply") from None
     return study_from_dict(data, source=str(path))
+
+
+#: largest study file read [bytes]; a study is a few kB
+MAX_STUDY_FILE_BYTES = 10_000_000
+#: deepest nesting of arrays/inline tables in a study file (the schema needs 3)
+MAX_TOML_DEPTH = 20
+#: most scenarios a study may have unless raised with ``MPVBENCH_MAX_SCENARIOS`` (or
+#: ``StudyConfig(max_scenarios=...)``): validating and running more is a mistake far more often
+#: than a plan (case 1 of the paper has 132)
+DEFAULT_MAX_SCENARIOS = 100_000
+
+
+def _nesting_depth(text: str) -> int:
+    """Deepest bracket nesting outside strings and comments (a cheap pre-check before parsing)."""
+    depth = best = 0
+    quote = None
+    i, n = 0, len(text)
+    while i < n:
+        c = text[i]
+        if quote:
+            if c == "\\" and quote == '"':
+                i += 2
+                continue
+            if c == quote:
+                quote = None
+        elif c in "\"'":
+            quote = c
+        elif c == "#":
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+            continue
+        elif c in "[{":
+            depth += 1
+            best = max(best, depth)
+        elif c in "]}":
+            depth = max(0, depth - 1)
+        i += 1
+    return best
+
+
+def max_scenarios() -> int:
+    """The scenario limit: ``MPVBENCH_MAX_SCENARIOS`` if set, else :data:`DEFAULT_MAX_SCENARIOS`."""
+    import os
+
+    value = os.environ.get("MPVBENCH_MAX_SCENARIOS", "")
+    if value.strip():
+        try:
+            limit = int(value)
+        except ValueError:
+            raise ConfigError(
+                f"MPVBENCH_MAX_SCENARIOS must be a whole number, got {value!r}"
+            ) from None
+        return limit
+    return DEFAULT_MAX_SCENARIOS
 
 
 def check_grid(grid: str) -> None:
@@ -392,6 +473,12 @@ def check_grid(grid: str) -> None:
     if grid.lower().endswith(".json"):
         if not Path(grid).is_file():
             raise ConfigError(f"grid: pandapower JSON file not found: {grid}")
+        from mpvbench.simulate.grids import check_grid_file
+
+        try:
+            check_grid_file(grid)
+        except ConfigError as exc:
+            raise ConfigError(f"grid: {exc}") from None
         return
     from mpvbench.simulate.grids import SIMBENCH_LV_CODES
 
@@ -599,16 +686,31 @@ def _check_scenario(s: ScenarioConfig) -> list[str]:
         errors.append("scenario_id: must be a non-empty string")
     if not s.grid:
         errors.append("grid: must be a SimBench code or a pandapower JSON file")
+    ts = None
     try:
         import pandas as pd
 
         ts = pd.Timestamp(s.start)
         if ts is pd.NaT:
             raise ValueError
-    except (ValueError, TypeError):
+    except (ValueError, TypeError, OverflowError):
         errors.append(f"start: must be a date or timestamp such as '2016-06-01', got {s.start!r}")
+        ts = None
+    from mpvbench.simulate.grids import N_PROFILE_STEPS
+
     if s.n_steps < 1:
         errors.append(f"n_steps: must be >= 1, got {s.n_steps}")
+    elif s.n_steps > N_PROFILE_STEPS:
+        errors.append(
+            f"n_steps: at most {N_PROFILE_STEPS} (the SimBench profile year), got {s.n_steps}"
+        )
+    elif ts is not None:
+        from mpvbench.simulate.grids import step_index
+
+        try:
+            step_index(ts, n_steps=s.n_steps)
+        except ConfigError as exc:
+            errors.append(f"start: {exc}")
     if s.step_minutes != 15:
         errors.append(
             f"step_minutes: only 15-minute steps are supported (SimBench profiles), got {s.step_minutes}"

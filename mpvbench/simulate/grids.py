@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -36,6 +37,8 @@ __all__ = [
     "N_PROFILE_STEPS",
     "load_grid",
     "copy_net",
+    "check_grid_file",
+    "SAFE_JSON_MODULES",
     "canonical_columns",
     "is_simbench_code",
     "profile_timestamps",
@@ -128,18 +131,72 @@ def load_grid(name_or_path: str | Path) -> pandapowerNet:
         return copy_net(_simbench_net(name))
     path = Path(name)
     if path.suffix.lower() == ".json" or path.exists():
-        if not path.is_file():
-            raise ConfigError(f"grid file not found: {path}")
+        text = check_grid_file(path)
         import pandapower
+        from pandapower.auxiliary import pandapowerNet
 
         try:
-            return pandapower.from_json(str(path))
+            net = pandapower.from_json_string(text)
         except Exception as exc:  # pandapower raises many kinds on a bad file
-            raise ConfigError(f"cannot read pandapower JSON grid {path}: {exc}") from exc
+            raise ConfigError(
+                f"cannot read pandapower JSON grid {path}: {type(exc).__name__}: {exc}"
+            ) from None
+        if not isinstance(net, pandapowerNet):
+            raise ConfigError(f"{path} is not a pandapower grid (pandapower.to_json writes one)")
+        return net
     raise ConfigError(
         f"unknown grid {name!r}: give a pandapower JSON file or one of the SimBench codes "
         + ", ".join(SIMBENCH_LV_CODES)
     )
+
+
+#: modules a pandapower JSON grid may name: pandapower reads every ``"_module"`` of a file with
+#: ``importlib.import_module``, so a shared grid file could otherwise run any installed module
+SAFE_JSON_MODULES = ("pandapower", "pandas", "numpy", "networkx", "shapely", "geopandas")
+_MODULE_RE = re.compile(r'_module\\*"\s*:\s*\\*"([^"\\]*)')
+
+
+def check_grid_file(path: str | Path) -> str:
+    """The text of a pandapower JSON grid file, refused unless it is safe to load.
+
+    The file must be a JSON object written by ``pandapower.to_json`` (``"_class":
+    "pandapowerNet"``), and every module it names (also inside the nested JSON strings of its
+    tables) must be one of :data:`SAFE_JSON_MODULES` or below them.
+
+    Raises
+    ------
+    ConfigError
+        The file is missing, unreadable, not UTF-8 JSON, not a pandapower grid, or names another
+        module (the message names it).
+    """
+    import json
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"grid file not found: {path}")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise ConfigError(f"{path}: not a UTF-8 JSON file") from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read grid file {path}: {exc.strerror}") from None
+    try:
+        head = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(head, dict) or head.get("_class") != "pandapowerNet":
+        raise ConfigError(
+            f"{path} is not a pandapower grid: expected the JSON object that pandapower.to_json "
+            'writes ("_class": "pandapowerNet")'
+        )
+    for module in sorted(set(_MODULE_RE.findall(text))):
+        top = module.split(".")[0]
+        if top not in SAFE_JSON_MODULES:
+            raise ConfigError(
+                f"{path}: refused, the grid names the Python module {module!r}, which loading it "
+                f"would import; grid files may only name {', '.join(SAFE_JSON_MODULES)}"
+            )
+    return text
 
 
 def copy_net(net: pandapowerNet) -> pandapowerNet:
@@ -200,11 +257,16 @@ def step_index(start: str | pd.Timestamp, *, n_steps: int) -> int:
     ConfigError
         If ``start`` is not on the 15-minute grid or the window leaves the profile year.
     """
-    ts = pd.Timestamp(start)
-    ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
     stamps = profile_timestamps()
     first, last = stamps[0], stamps[-1]
-    offset = (ts - first) / pd.Timedelta(minutes=STEP_MINUTES)
+    try:
+        ts = pd.Timestamp(start)
+        ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
+        offset = (ts - first) / pd.Timedelta(minutes=STEP_MINUTES)
+    except (ValueError, OverflowError):  # e.g. year 9999: beyond pandas' nanosecond range
+        raise ConfigError(
+            f"start {start!r} leaves the SimBench profile year ({first} .. {last} UTC)"
+        ) from None
     if offset != np.floor(offset):
         raise ConfigError(f"start {start!r} is not on the {STEP_MINUTES}-minute grid of SimBench")
     idx = int(offset)

@@ -13,7 +13,8 @@ Columns of a metrics row
 ------------------------
 Paper metrics:
 
-``vm_mean_pu``  VM: mean over steps of the mean bus voltage magnitude over all (in-service) buses [pu].
+``vm_mean_pu``  VM: mean over steps of the mean bus voltage magnitude over the in-service LV buses
+                (``vn_kv`` < 1 kV: the MV slack bus and the transformer's HV side are left out) [pu].
 ``gl_mw``       GL: line plus transformer losses summed over buses and steps [MW] (the paper's
                 "aggregated over time in MW"); ``gl_mwh`` is the same as energy, ``gl_mw * step_hours``.
 ``tl_mean_percent`` TL: mean over steps of the mean transformer loading [%].
@@ -21,7 +22,8 @@ Paper metrics:
 
 Further indicators:
 
-``vm_min_pu``, ``vm_max_pu``: extreme bus voltages over all buses and steps [pu].
+``vm_min_pu``, ``vm_max_pu``: extreme bus voltages over the LV buses and all steps [pu]; the EN 50160
+and VDE-AR-N 4105 counts below are over the LV buses too.
 ``en50160_under_count``, ``en50160_over_count``: bus-steps with vm below 0.90 or above 1.10 pu
 (EN 50160 band, :data:`EN50160_VM_MIN_PU`, :data:`EN50160_VM_MAX_PU`).
 ``vde4105_rise_max_pu``, ``vde4105_rise_count``: the VDE-AR-N 4105 3 % voltage-rise criterion,
@@ -85,6 +87,10 @@ OVERLOAD_PERCENT = 100.0
 
 def _ratio(num: float, den: float) -> float:
     return float(num / den) if den > 0 else float("nan")
+
+
+#: buses below this nominal voltage are the low-voltage grid the voltage metrics cover [kV]
+LV_MAX_KV = 1.0
 
 
 def voltage_metrics(
@@ -310,7 +316,8 @@ def scenario_metrics(scenario: Any, result: Any) -> dict[str, Any]:
     bes = scenario.bes
     n_storage = len(net.storage)
     row: dict[str, Any] = {"scenario_id": cfg.scenario_id}
-    row.update(voltage_metrics(result.vm_pu, slack_vm))
+    lv = net.bus.vn_kv.to_numpy(dtype=float) < LV_MAX_KV  # the grid's LV buses only
+    row.update(voltage_metrics(np.asarray(result.vm_pu)[:, lv], slack_vm))
     row.update(
         loading_metrics(
             result.line_loading_percent,

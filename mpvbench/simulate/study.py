@@ -504,8 +504,8 @@ def _write_parts(output: ScenarioOutput, parts: Path, outputs: Outputs) -> dict[
     if outputs == "all" and output.grid_json is not None:
         text = output.grid_json() if callable(output.grid_json) else output.grid_json
         (tmp / "grid.json").write_text(text, encoding="utf-8")
+    output.seconds["writing"] = time.perf_counter() - t0
     seconds = dict(output.seconds)
-    seconds["writing"] = time.perf_counter() - t0
     summary = {
         "scenario_id": sid,
         "row": {k: _plain(v) for k, v in _scenario_row(output).items()},
