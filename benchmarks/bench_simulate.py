@@ -17,7 +17,8 @@ Then the study machinery around the engine, measured in the same run:
 4. a sweep of 16 scenarios x 960 steps through ``run_study`` (build, dispatch, power flow,
    metrics, writing: everything a study does per scenario), reported per scenario-step beside the
    two baselines' per-step cost, with the split of a scenario's time over its phases;
-5. the paper's case 1 (132 scenarios x 9600 steps, metrics only) on two workers, wall time;
+5. with ``--case1``: the paper's case 1 (132 scenarios x 9600 steps, metrics only) on two
+   workers, wall time;
 6. one full year (35 136 steps) on 1-LV-semiurb5--2-sw with all outputs, in a child process
    whose peak RSS is reported (target < 1.5 GB).
 
@@ -353,9 +354,7 @@ def year_rss_section() -> None:
             check=True,
         )
         rss = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-        size = sum(
-            os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(tmp) for f in fs
-        )
+        size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(tmp) for f in fs)
     print(
         f"\n== full year 1-LV-semiurb5--2-sw, 35136 steps, outputs='all', one study in a child "
         f"process: {float(done.stdout.strip().splitlines()[-1]):.1f} s, peak RSS "
@@ -368,6 +367,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="baselines on 24 steps, no full year")
     ap.add_argument("--baseline-steps", type=int, default=96)
+    ap.add_argument(
+        "--case1", action="store_true", help="also time the paper's case 1 (minutes on 2 cores)"
+    )
     args = ap.parse_args()
     n_base = 24 if args.quick else args.baseline_steps
 
@@ -461,8 +463,9 @@ def main() -> None:
             )
 
     sweep_section(sec_der / n_base, sec_cc / n_base)
-    if not args.quick:
+    if args.case1:
         case1_section()
+    if not args.quick:
         year_rss_section()
 
     tracemalloc.start()
