@@ -346,7 +346,11 @@ def test_real_pipeline_tables_have_the_right_shapes(real_results):
     # independent checks of two metrics against the per-step tables
     bus = result.bus[result.bus.scenario_id == "s0001"]
     vm = bus.pivot(index="step", columns="bus", values="vm_pu")
+    lv = net.bus.index[net.bus.vn_kv < 1.0]  # the voltage metrics cover the LV buses only
+    assert len(lv) == len(net.bus) - 1  # all but the MV slack bus
+    vm = vm[lv]
     assert m.loc["s0001", "vm_mean_pu"] == pytest.approx(vm.mean(axis=1).mean(), rel=1e-12)
+    assert m.loc["s0001", "vm_max_pu"] == vm.max().max()
     line = result.line[result.line.scenario_id == "s0001"]
     trafo = result.trafo[result.trafo.scenario_id == "s0001"]
     assert m.loc["s0001", "gl_mw"] == pytest.approx(line.pl_mw.sum() + trafo.pl_mw.sum(), rel=1e-12)
