@@ -70,9 +70,11 @@ INGESTS = pa.schema(
         pa.field("rows_quarantined", pa.int64(), nullable=False),
         pa.field("rows_duplicate", pa.int64(), nullable=False),
         pa.field("rows_joined", pa.int64(), nullable=False),  # accepted onto another file's rows
-        pa.field("status", pa.string(), nullable=False),  # ok | failed | skipped
+        pa.field("rows_skipped", pa.int64()),  # not-data rows by the reader's rule (null: 0)
+        pa.field("status", pa.string(), nullable=False),  # ok | partial (last line held back) | failed | skipped
         pa.field("message", pa.string()),
         pa.field("started_at", UTC_TS, nullable=False),
+        pa.field("release_id", pa.string()),  # the MPVBench release the file belongs to, if any
     ]
 )
 
@@ -129,6 +131,43 @@ PROFILES = pa.schema(
     ]
 )
 
+#: One row per validation run and system/check: what was checked, found, and with which thresholds.
+VALIDATIONS = pa.schema(
+    [
+        pa.field("validation_id", pa.string(), nullable=False),
+        pa.field("started_at", UTC_TS, nullable=False),
+        pa.field("system_id", pa.string()),  # null for a table-level (schema) check
+        pa.field("check", pa.string(), nullable=False),  # outage, ..., or schema:<table>
+        pa.field("severity", pa.string(), nullable=False),  # error | warning
+        pa.field("n_readings", pa.int64(), nullable=False),  # readings (rows) checked
+        pa.field("n_flagged", pa.int64(), nullable=False),  # readings (rows) flagged
+        pa.field("share_flagged", pa.float64(), nullable=False),  # n_flagged / n_readings [0-1]
+        pa.field("n_periods", pa.int64(), nullable=False),  # merged flagged periods
+        pa.field("thresholds", pa.string()),  # JSON object of the thresholds used
+        pa.field("detail", pa.string()),
+    ]
+)
+
+#: The MPVBench releases a store's raw files came from (one row per ingest and release).
+RELEASES = pa.schema(
+    [
+        pa.field("release_id", pa.string(), nullable=False),  # manifest id, mpvbench-2024-08-01
+        pa.field("dataset", pa.string(), nullable=False),  # MPVBench
+        pa.field("release_date", pa.date32()),  # date of the release (null if unknown)
+        pa.field("commit", pa.string(), nullable=False),  # upstream git commit
+        pa.field("licence", pa.string(), nullable=False),  # SPDX id, NOASSERTION if not recorded
+        pa.field("citation", pa.string()),
+        pa.field("files_in_release", pa.int64(), nullable=False),  # files the manifest lists
+        pa.field("files_matched", pa.int64(), nullable=False),  # ingested files matching by sha256
+        pa.field("files_unverified", pa.int64(), nullable=False),  # same name, no recorded sha256
+        pa.field("files_modified", pa.int64(), nullable=False),  # same name, other sha256
+        pa.field("complete", pa.bool_(), nullable=False),  # every file of the release matched
+        pa.field("manifest_sha256", pa.string(), nullable=False),  # hash of the manifest's content
+        pa.field("ingest_id", pa.string(), nullable=False),  # the ingest that recorded it
+        pa.field("recorded_at", UTC_TS, nullable=False),
+    ]
+)
+
 #: Every table of the store, by name (the store's views carry these names and columns).
 TABLES: dict[str, pa.Schema] = {
     "readings": READINGS,
@@ -138,4 +177,6 @@ TABLES: dict[str, pa.Schema] = {
     "ingests": INGESTS,
     "flags": FLAGS,
     "profiles": PROFILES,
+    "validations": VALIDATIONS,
+    "releases": RELEASES,
 }

@@ -20,7 +20,13 @@ _COMMANDS = {
     "sample": "mpvbench.sample.cli:sample_command",
     "ingest": "mpvbench.ingest.cli:ingest_command",
     "query": "mpvbench.store.cli:query_command",
+    "profiles": "mpvbench.profiles.cli:profiles_command",
     "simulate": "mpvbench.simulate.cli:simulate_command",
+    "validate": "mpvbench.validate.cli:validate_command",
+    "report": "mpvbench.report.cli:report_command",
+    "download": "mpvbench.releases.cli:download_command",
+    "diff": "mpvbench.releases.cli:diff_command",
+    "export": "mpvbench.releases.cli:export_command",
 }
 
 

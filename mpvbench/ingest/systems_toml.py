@@ -13,6 +13,7 @@
     files = ["balcony-1/*.jsonl*"]    # glob patterns relative to the folder of systems.toml
     device_ids = ["shellyplus1pm-a8032ab12345"]
     invert_power = false
+    channel = 0                       # optional: channel of a multi-channel device (or phase "a")
     tilt_deg = 35.0
     azimuth_deg = 180.0               # pvlib convention: 180 = south, 90 = east
     module_count = 2
@@ -32,6 +33,7 @@ naming the file, the table and the key. A system inherits ``latitude_deg``, ``lo
 from __future__ import annotations
 
 import fnmatch
+import math
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
@@ -64,6 +66,8 @@ SYSTEM_KEYS: dict[str, tuple[type, ...]] = {
     "files": (list,),
     "device_ids": (list,),
     "invert_power": (bool,),
+    "channel": (int, str),
+    "channels": (list,),
     "unit": (str,),
     "tilt_deg": _NUM,
     "azimuth_deg": _NUM,
@@ -78,6 +82,7 @@ SYSTEM_KEYS: dict[str, tuple[type, ...]] = {
     "timezone": (str,),
     "coordinates_approximate": (bool,),
     "csv": (dict,),
+    "validate": (dict,),  # quality-check thresholds of this system (mpvbench validate)
 }
 #: Keys of a ``[systems.<id>.csv]`` table and their types.
 CSV_KEYS: dict[str, tuple[type, ...]] = {
@@ -92,10 +97,20 @@ CSV_KEYS: dict[str, tuple[type, ...]] = {
     "delimiter": (str,),
     "decimal": (str,),
     "skip_rows": (int,),
+    "e_interval_wh": (str,),
+    "e_interval_kwh": (str,),
+    "e_interval_ret_wh": (str,),
+    "e_interval_ret_kwh": (str,),
+    "interval_s": _NUM,
+    "ts_marks": (str,),
 }
 #: Site keys a system inherits when it does not set them.
 INHERITED = ("latitude_deg", "longitude_deg", "timezone", "coordinates_approximate")
 _UNITS = ("W", "kW")
+#: Largest systems.toml read [bytes] (a real one is a few KB).
+MAX_TOML_BYTES = 1 << 20
+#: Integers are stored as 64-bit values.
+_INT64 = (-(2**63), 2**63 - 1)
 
 
 @dataclass
@@ -139,6 +154,27 @@ class SystemsConfig:
                     return system_id
         return None
 
+    def system_of_file(self, rel_path: str | Path) -> tuple[str | None, str]:
+        """System a file belongs to before it is read, and how it was matched.
+
+        ``files`` patterns first, then the folder convention ``<system_id>/...`` (a first folder
+        named like a system of this file). Returns ``(None, "")`` when neither applies (device
+        ids are matched from the file's rows, see :func:`mpvbench.ingest.detect.resolve_format`).
+        """
+        sid = self.match_file(rel_path)
+        if sid is not None:
+            return sid, "files pattern"
+        parts = PurePosixPath(Path(rel_path).as_posix()).parts
+        if len(parts) > 1 and parts[0] in self.systems:
+            return parts[0], "folder"
+        return None, ""
+
+    def format_of(self, system_id: str | None) -> str | None:
+        """The ``format`` a system's entry forces, or None."""
+        if system_id is None:
+            return None
+        return (self.systems.get(system_id) or {}).get("format")
+
 
 def _where(path: Path | str | None) -> str:
     return str(path) if path is not None else "systems.toml"
@@ -156,6 +192,10 @@ def _check_table(
             )
         types = keys[key]
         ok = isinstance(value, types) and not (isinstance(value, bool) and bool not in types)
+        if ok and isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{where}: [{name}] key '{key}' = {value} is not a finite number")
+        if ok and isinstance(value, int) and not _INT64[0] <= value <= _INT64[1]:
+            raise ConfigError(f"{where}: [{name}] key '{key}' = {value} does not fit in 64 bits")
         if not ok:
             want = " or ".join(t.__name__ for t in types)
             raise ConfigError(
@@ -181,8 +221,10 @@ def parse_systems_toml(
 
     where = _where(path)
     for key in doc:
-        if key not in ("sites", "systems"):
-            raise ConfigError(f"{where}: unknown top-level key '{key}' (allowed: sites, systems)")
+        if key not in ("sites", "systems", "validate"):
+            raise ConfigError(
+                f"{where}: unknown top-level key '{key}' (allowed: sites, systems, validate)"
+            )
     sites_raw = doc.get("sites", {})
     systems_raw = doc.get("systems", {})
     if not isinstance(sites_raw, dict) or not isinstance(systems_raw, dict):
@@ -205,6 +247,7 @@ def parse_systems_toml(
                 f"{where}: [{name}] key 'format' = {system['format']!r} is not one of "
                 f"{', '.join(FORMATS)}"
             )
+        _check_channels(system, where, name)
         if "unit" in system and system["unit"] not in _UNITS:
             raise ConfigError(f"{where}: [{name}] key 'unit' must be 'W' or 'kW'")
         if "csv" in system:
@@ -233,6 +276,27 @@ def parse_systems_toml(
                 )
             cfg.device_map[norm] = system_id
     return cfg
+
+
+_PHASES = ("a", "b", "c")
+
+
+def _check_channels(entry: dict[str, Any], where: str, name: str) -> None:
+    """``channel`` = a 0-based channel number or a phase "a"/"b"/"c"; ``channels`` = a list."""
+    if "channel" in entry and "channels" in entry:
+        raise ConfigError(f"{where}: [{name}] set either 'channel' or 'channels', not both")
+    values = entry.get("channels", [entry["channel"]] if "channel" in entry else [])
+    if "channels" in entry and not values:
+        raise ConfigError(f"{where}: [{name}] key 'channels' must list at least one channel")
+    for v in values:
+        ok = (isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 64) or (
+            isinstance(v, str) and v.lower() in _PHASES
+        )
+        if not ok:
+            raise ConfigError(
+                f"{where}: [{name}] channel {v!r} must be a channel number 0..63 or a phase "
+                "'a', 'b' or 'c'"
+            )
 
 
 def _check_ranges(entry: dict[str, Any], where: str, name: str) -> None:
@@ -273,9 +337,22 @@ def load_systems_toml(path: str | Path) -> SystemsConfig:
     path = Path(path)
     try:
         with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
+            data = fh.read(MAX_TOML_BYTES + 1)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    if len(data) > MAX_TOML_BYTES:
+        raise ConfigError(f"{path}: larger than {MAX_TOML_BYTES // 1024} KiB, not a systems.toml")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); save it as UTF-8"
+        ) from None
+    try:
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc}") from exc
+    except RecursionError:
+        raise ConfigError(f"{path}: not valid TOML: arrays or tables nested too deeply") from None
     return parse_systems_toml(doc, path=path, root=path.parent)

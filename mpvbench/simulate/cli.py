@@ -10,6 +10,11 @@ import click
 #: metrics shown in the summary table, in this order (when present)
 SUMMARY_COLUMNS = (
     "alpha",
+    "alpha_pide",
+    "paper_vm_pu",
+    "paper_gl_mwh",
+    "paper_tl_percent",
+    "paper_ll_percent",
     "vm_mean_pu",
     "vm_min_pu",
     "vm_max_pu",
@@ -50,10 +55,33 @@ def summary_table(result) -> str:
     swept = [k for k in result.config.sweep if k in result.scenarios.columns]
     table = result.scenarios[["scenario_id", *swept]].merge(result.metrics, on="scenario_id")
     cols = ["scenario_id", *swept] + [
-        c for c in SUMMARY_COLUMNS if c in table.columns and c not in swept
+        c
+        for c in SUMMARY_COLUMNS
+        if c in table.columns and c not in swept and not table[c].isna().all()
     ]
     with pd.option_context("display.max_columns", None, "display.width", 250):
         return table[cols].to_string(index=False, float_format=lambda x: f"{x:.4g}")
+
+
+def mpv_sources_lines(result) -> list[str]:
+    """Where the study's MPV values came from (store profile sources, SimBench), as text."""
+    sc = result.scenarios
+    cols = [c for c in sc.columns if c.startswith("mpv_values_")]
+    lines = []
+    if cols:
+        total = sc[cols].fillna(0).sum()
+        n = float(total.sum())
+        if n > 0:
+            parts = [
+                f"{int(total[c]):,} {c.removeprefix('mpv_values_')} ({100 * total[c] / n:.1f} %)"
+                for c in cols
+                if total[c] > 0
+            ]
+            lines.append("MPV values: " + ", ".join(parts))
+    if "profile_note" in sc.columns:
+        for note in sorted({str(x) for x in sc["profile_note"].dropna() if str(x)}):
+            lines.append(f"Warning: {note}")
+    return lines
 
 
 @click.command("simulate", context_settings={"help_option_names": ["-h", "--help"]})
@@ -97,8 +125,14 @@ def summary_table(result) -> str:
     help="Require an interrupted run of this study in --out and finish it (without the flag a "
     "run of the same study there is resumed too).",
 )
+@click.option(
+    "--conventions",
+    type=click.Choice(["mpvbench", "pide"]),
+    help="'pide': the authors' published code where the paper is silent or differs "
+    "(docs/conventions.md) [default: the study's setting, 'mpvbench' for --case].",
+)
 def simulate_command(
-    study, case, steps, store_path, out, workers, outputs, scheduler, overwrite, resume
+    study, case, steps, store_path, out, workers, outputs, scheduler, overwrite, resume, conventions
 ):
     """Run a grid-impact study and write its results folder.
 
@@ -118,6 +152,7 @@ def simulate_command(
       mpvbench simulate examples/study.toml --scheduler tcp://10.0.0.5:8786
       mpvbench simulate --case 2 --out results/case2
       mpvbench simulate --case 1 --steps 96 --workers 2 --outputs metrics
+      mpvbench simulate --case 2 --conventions pide --out results/case2-pide
     """
     from mpvbench.simulate.cases import case_study
     from mpvbench.simulate.config import load_study
@@ -125,7 +160,14 @@ def simulate_command(
 
     if (study is None) == (case is None):
         raise click.UsageError("give either a STUDY file or --case 1|2|3")
-    config = case_study(int(case)) if case else load_study(study)
+    if case:
+        config = case_study(int(case), conventions=conventions or "mpvbench")
+    else:
+        config = load_study(study)
+        if conventions is not None:
+            config = dataclasses.replace(
+                config, base=dataclasses.replace(config.base, conventions=conventions)
+            )
     if steps is not None:
         config = dataclasses.replace(config, base=dataclasses.replace(config.base, n_steps=steps))
     needed = any(s.profile_source == "store" for s in config.scenarios())
@@ -142,6 +184,8 @@ def simulate_command(
         resume=True if resume else None,
     )
     click.echo(summary_table(result))
+    for line in mpv_sources_lines(result):
+        click.echo(line, err=True)
     if result.n_computed == 0:
         click.echo(f"{result.path} already holds this study; nothing to run", err=True)
     elif result.n_computed < len(result.metrics):

@@ -135,16 +135,16 @@ def test_corrupted_files_never_raise_and_bad_rows_are_quarantined(templates, tmp
     if file_report.status == "failed":
         assert file_report.message
         return
-    if file_report.status == "ignored":  # e.g. cut so short that no format is recognisable
-        assert len(data) < 200 or has_header
-        return
-    assert file_report.status == "new"
+    assert file_report.status == "ingested"
     q = store.quarantine()
     assert (q.reason.str.len() > 0).all()
     kept = data.decode("utf-8", errors="replace").split("\n")
     non_blank = sum(1 for line in kept if line.rstrip("\r") != "")
+    # a cut last line of a freshly written file is held back (not read): it may still grow
+    # (a gzip stream is complete by construction: its last line is read)
+    held = 1 if not gz and kept and kept[-1].rstrip("\r") != "" else 0
     if not has_header:
-        assert file_report.rows_read == non_blank
+        assert file_report.rows_read == non_blank - held
         # every garbage line that survived the truncation is in quarantine, by its line number
         complete = len(kept) - 1  # the last piece may be cut by the truncation
         quarantined = set(q.source_row)

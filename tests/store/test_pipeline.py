@@ -7,12 +7,12 @@ be checked by reading the fixture by eye.
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from filelock import FileLock
 
 import mpvbench
 from mpvbench.cli import cli
@@ -110,12 +110,12 @@ def test_second_run_adds_nothing(raw, tmp_path, tiny_format):
     generation = store.manifest["generation"]
     again = ingest(raw, store=store, format=tiny_format)
     assert not again.committed
-    assert {f.status for f in again.files} == {"skipped"}
+    assert {f.status for f in again.files} == {"already_ingested"}
     assert store.manifest["generation"] == generation
     (raw / "b" / "copy.csv").write_text((raw / "b" / "z.csv").read_text())
     third = ingest(raw, store=store, format=tiny_format)
     copy = next(f for f in third.files if f.path == "b/copy.csv")
-    assert copy.status == "skipped" and "b/z.csv" in copy.message
+    assert copy.status == "already_ingested" and "b/z.csv" in copy.message
     assert len(store.readings()) == 5
 
 
@@ -153,28 +153,43 @@ def test_a_failed_file_does_not_stop_the_others(raw, tmp_path, tiny_format):
     assert "failed" in ingests.index and store.check() == []
     # the failed file is tried again next time (and fails again), the others are skipped
     again = ingest(raw, store=store, format=tiny_format)
-    assert [f.status for f in again.files if f.status != "skipped"] == ["failed"]
+    assert [f.status for f in again.files if f.status != "already_ingested"] == ["failed"]
 
 
 def test_lock_held_by_another_ingest(raw, tmp_path, tiny_format):
+    from mpvbench.store._lock import StoreLock
+
     root = tmp_path / "store"
     root.mkdir()
-    (root / ".lock.pid").write_text("4242")
-    with FileLock(str(root / ".lock")):
-        with pytest.raises(StoreLockedError, match="locked by an ingest in process 4242"):
-            ingest(raw, store=root, format=tiny_format, lock_timeout=0.2)
+    waits = []
+    with StoreLock(root, purpose="ingest"):
+        with pytest.raises(StoreLockedError, match=f"locked by ingest in process {os.getpid()}"):
+            ingest(raw, store=root, format=tiny_format, lock_timeout=0.2, on_wait=waits.append)
+    assert len(waits) == 1 and "waiting up to 0.2 s" in waits[0] and "ingest in process" in waits[0]
+    ingest(raw, store=root, format=tiny_format, lock_timeout=0)  # released: goes through
 
 
-def test_orphans_of_a_crash_are_removed(raw, tmp_path, tiny_format):
+def test_orphans_of_a_crash_are_removed_and_foreign_files_kept(raw, tmp_path, tiny_format):
     store = mpvbench.open_store(tmp_path / "store")
     ingest(raw, store=store, format=tiny_format)
-    stray = tmp_path / "store" / "readings" / "system_id=a" / "year=2024" / "stray.parquet"
+    part = tmp_path / "store" / "readings" / "system_id=a" / "year=2024"
+    stray = part / "stray.parquet"  # not the store's: never deleted
     stray.write_bytes(b"PAR1")
-    assert store.leftovers() == ["readings/system_id=a/year=2024/stray.parquet"]
+    # what a killed transaction leaves: its journal, and a file under its id
+    (tmp_path / "store" / ".txn").mkdir(exist_ok=True)
+    (tmp_path / "store" / ".txn" / "20240101T000000Z-1-abcdef.json").write_text("{}")
+    orphan = part / "20240101T000000Z-1-abcdef-00001.parquet"
+    orphan.write_bytes(b"PAR1")
+    assert set(store.leftovers()) == {
+        "readings/system_id=a/year=2024/stray.parquet",
+        "readings/system_id=a/year=2024/20240101T000000Z-1-abcdef-00001.parquet",
+        ".txn/20240101T000000Z-1-abcdef.json",
+    }
     assert store.check() == []  # invisible to queries: the committed state is consistent
     (raw / "b" / "new.csv").write_text("ts,p\n2024-02-01T00:00:00Z,7\n")
     ingest(raw, store=store, format=tiny_format)
-    assert not stray.exists() and store.check() == [] and store.leftovers() == []
+    assert not orphan.exists() and stray.exists() and store.check() == []
+    assert store.leftovers() == ["readings/system_id=a/year=2024/stray.parquet"]
 
 
 def test_check_detects_a_missing_file(raw, tmp_path, tiny_format):
@@ -217,3 +232,39 @@ def test_empty_views_have_the_table_schemas(tmp_path):
     store = mpvbench.open_store(tmp_path / "empty")
     assert list(store.readings().columns) == mpvbench._schema.READINGS.names
     assert store.systems().empty and store.check() == []
+
+
+def _gen2_line(k: int, watts: float) -> str:
+    return json.dumps(
+        {
+            "id": k,
+            "src": "shellyplus1pm-aabbccddeeff",
+            "result": {"id": 0, "apower": watts, "aenergy": {"total": 1000.0 + k}},
+            "ts": 1717236000 + 10 * k,
+        }
+    )
+
+
+def test_a_file_still_being_written_is_read_again_when_complete(tmp_path):
+    """An unterminated last line is held back; the file is recorded as ``partial`` (not done
+    under its sha256), so the next ingest reads it again and finds the held line."""
+    raw = tmp_path / "raw" / "balcony"
+    raw.mkdir(parents=True)
+    log = raw / "switch.jsonl"
+    complete = "\n".join(_gen2_line(k, 100.0 + k) for k in range(3)) + "\n"
+    log.write_text(complete + _gen2_line(3, 103.0)[:40])  # the logger is mid-line
+    store = mpvbench.open_store(tmp_path / "store")
+    first = ingest(tmp_path / "raw", store=store, progress=False)
+    (f,) = [f for f in first.files if f.path == "balcony/switch.jsonl"]
+    assert f.status == "ingested" and f.rows_accepted == 3 and f.rows_held == 1
+    assert "held back" in f.message
+    assert store.ingests().set_index("path").loc[str(log.resolve()), "status"] == "partial"
+    assert store.check() == []
+    log.write_text(complete + _gen2_line(3, 103.0) + "\n")
+    second = ingest(tmp_path / "raw", store=store, progress=False)
+    (f,) = [f for f in second.files if f.path == "balcony/switch.jsonl"]
+    assert (f.status, f.rows_accepted, f.rows_duplicate, f.rows_held) == ("ingested", 1, 3, 0)
+    assert sorted(store.readings().p_w) == [100.0, 101.0, 102.0, 103.0]
+    assert store.check() == []
+    third = ingest(tmp_path / "raw", store=store, progress=False)
+    assert {f.status for f in third.files} == {"already_ingested"}
