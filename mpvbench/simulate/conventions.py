@@ -536,8 +536,8 @@ def paper_metrics(
     * LL ``lines_loading_mean_max``: each line's maximum over the steps, averaged over the lines
       (``:981-983, 1662``).
 
-    ``"mpvbench"``: means over steps of the mean over all buses / lines / transformers, and the
-    losses as energy (``vm_mean_pu``, ``gl_mwh``, ``tl_mean_percent``, ``ll_mean_percent``).
+    ``"mpvbench"``: means over steps of the mean over the LV buses / all lines / transformers, and
+    the losses as energy (``vm_mean_pu``, ``gl_mwh``, ``tl_mean_percent``, ``ll_mean_percent``).
     """
     vm = np.asarray(vm_pu, dtype=float)
     gl_mwh = float(np.nansum(line_pl_mw) + np.nansum(trafo_pl_mw)) * step_hours
@@ -554,8 +554,9 @@ def paper_metrics(
                 if line.size
                 else math.nan,
             }
+        lv = vm[:, np.asarray(lv_bus_mask, dtype=bool)]
         return {
-            "paper_vm_pu": float(np.mean(np.nanmean(vm, axis=1))),
+            "paper_vm_pu": float(np.mean(np.nanmean(lv, axis=1))),
             "paper_gl_mwh": gl_mwh,
             "paper_tl_percent": float(np.mean(np.nanmean(trafo, axis=1)))
             if trafo.size

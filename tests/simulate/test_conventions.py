@@ -60,7 +60,7 @@ def test_paper_metrics_pide_known_answer():
         trafo_pl_mw=pl_trafo,
         step_hours=0.25,
     )
-    assert mine["paper_vm_pu"] == pytest.approx(vm.mean())
+    assert mine["paper_vm_pu"] == pytest.approx(vm[:, lv].mean())  # over the LV buses
     assert mine["paper_ll_percent"] == pytest.approx(line.mean())
     assert mine["paper_tl_percent"] == pytest.approx(trafo.mean())
 
