@@ -71,7 +71,9 @@ INGESTS = pa.schema(
         pa.field("rows_duplicate", pa.int64(), nullable=False),
         pa.field("rows_joined", pa.int64(), nullable=False),  # accepted onto another file's rows
         pa.field("rows_skipped", pa.int64()),  # not-data rows by the reader's rule (null: 0)
-        pa.field("status", pa.string(), nullable=False),  # ok | partial (last line held back) | failed | skipped
+        pa.field(
+            "status", pa.string(), nullable=False
+        ),  # ok | partial (last line held back) | failed | skipped
         pa.field("message", pa.string()),
         pa.field("started_at", UTC_TS, nullable=False),
         pa.field("release_id", pa.string()),  # the MPVBench release the file belongs to, if any
