@@ -37,7 +37,8 @@ Results folder
 ``run.json``
     The identity of the run: the study as plain data, the mpvbench version and the store the MPV
     profiles came from (``path``, ``profiles_sha256`` — the content hash of the store files the
-    profiles are made from — and ``ingest_ids``; all None/empty without a store).
+    profiles are made from —, ``ingest_ids`` and ``release_ids``, the MPVBench releases the
+    store's ``releases`` table records; all None/empty without a store).
 ``grids/<scenario_id>.json``
     The scenario's grid (with its MPVs and the PV systems at BES buses) as written by
     ``pandapower.to_json``, before any power flow, without SimBench's profile year
@@ -681,14 +682,15 @@ def store_identity(store: Any) -> dict[str, Any]:
 
     ``profiles_sha256`` hashes the committed files of the store's ``profiles`` table when it has
     one, else of ``readings`` and ``systems`` (what profiles are built from), in manifest order;
-    None without a store.
+    None without a store. ``release_ids`` are the MPVBench releases of the store's ``releases``
+    table (see :mod:`mpvbench.releases`).
     """
     if store is None:
-        return {"path": None, "profiles_sha256": None, "ingest_ids": []}
+        return {"path": None, "profiles_sha256": None, "ingest_ids": [], "release_ids": []}
     root = Path(getattr(store, "path", store))
     manifest = getattr(store, "manifest", None)
     if manifest is None:  # an object that is not a Store (tests): no files to hash
-        return {"path": str(root), "profiles_sha256": None, "ingest_ids": []}
+        return {"path": str(root), "profiles_sha256": None, "ingest_ids": [], "release_ids": []}
     tables = ["profiles"] if manifest.get("profiles") else ["readings", "systems"]
     digest = hashlib.sha256()
     for table in tables:
@@ -707,7 +709,14 @@ def store_identity(store: Any) -> dict[str, Any]:
         "profiles_sha256": digest.hexdigest(),
         "profiles_tables": tables,
         "ingest_ids": ingest_ids,
+        "release_ids": _release_ids(store),
     }
+
+
+def _release_ids(store: Any) -> list[str]:
+    """The distinct ``release_id`` of the store's ``releases`` table, sorted (empty if none)."""
+    ids = store.sql("SELECT DISTINCT release_id FROM releases ORDER BY release_id")
+    return [str(x) for x in ids["release_id"]]
 
 
 def _identity_doc(config: StudyConfig, store: Any) -> dict[str, Any]:
@@ -783,8 +792,15 @@ def _prepare_folder(
             shutil.rmtree(run)
         held = None
     if held is not None and not overwrite:
+        held_store = held.get("store")
+        if isinstance(held_store, dict) and "release_ids" not in held_store:
+            # written before run.json recorded release ids: the profiles' hash still pins the data
+            held_store = {
+                **held_store,
+                "release_ids": (identity.get("store") or {}).get("release_ids"),
+            }
         diffs = _differences(
-            {k: held.get(k) for k in ("study", "store")},
+            {"study": held.get("study"), "store": held_store},
             {k: identity.get(k) for k in ("study", "store")},
         )
         if diffs:
