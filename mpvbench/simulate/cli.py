@@ -48,6 +48,57 @@ def _resolve_store(store_path: str | None, *, needed: bool):
     return None
 
 
+def rerun_study(results_dir: str | Path):
+    """The study as run in a results folder (its ``study.toml``), for ``--rerun``.
+
+    Raises
+    ------
+    ConfigError
+        The folder does not exist or holds no study.
+    """
+    from mpvbench.errors import ConfigError
+    from mpvbench.simulate.config import load_study
+
+    path = Path(results_dir)
+    if not path.is_dir():
+        raise ConfigError(f"--rerun {path}: no such results folder")
+    if not (path / "study.toml").is_file():
+        raise ConfigError(f"--rerun {path}: holds no study (study.toml is missing)")
+    return load_study(path / "study.toml")
+
+
+def rerun_out(results_dir: str | Path, store) -> Path:
+    """``RESULTS_DIR-rerun-<first 8 hex of the store's profiles hash>``, beside RESULTS_DIR."""
+    from mpvbench.simulate.study import store_identity
+
+    path = Path(results_dir)
+    digest = store_identity(store).get("profiles_sha256") or "nostore"
+    return path.parent / f"{path.name}-rerun-{digest[:8]}"
+
+
+def _note_same_data(results_dir: str | Path, store) -> None:
+    """A note on stderr when the new store holds the very profiles the first run used."""
+    import json
+
+    from mpvbench.simulate.study import store_identity
+
+    run_json = Path(results_dir) / "run.json"
+    if not run_json.is_file():
+        return
+    try:
+        before = (json.loads(run_json.read_text(encoding="utf-8")).get("store") or {}).get(
+            "profiles_sha256"
+        )
+    except ValueError:
+        return
+    if before and before == store_identity(store).get("profiles_sha256"):
+        click.echo(
+            f"Note: {getattr(store, 'path', store)} holds the same profile data as the run in "
+            f"{results_dir} (profiles_sha256 {before[:12]}...); the results will be the same.",
+            err=True,
+        )
+
+
 def summary_table(result) -> str:
     """Scenario id, swept parameters and the main metrics of a study, as text."""
     import pandas as pd
@@ -106,6 +157,13 @@ def mpv_sources_lines(result) -> list[str]:
     type=click.Path(file_okay=False),
     help="Results folder [default: ./results/<study name>].",
 )
+@click.option(
+    "--rerun",
+    "rerun_dir",
+    type=click.Path(file_okay=False),
+    help="Re-run the study of this results folder (its study.toml, as run) on --store; the "
+    "results go to --out [default: RESULTS_DIR-rerun-<first 8 hex of the new profiles hash>].",
+)
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option(
     "--outputs",
@@ -132,7 +190,18 @@ def mpv_sources_lines(result) -> list[str]:
     "(docs/conventions.md) [default: the study's setting, 'mpvbench' for --case].",
 )
 def simulate_command(
-    study, case, steps, store_path, out, workers, outputs, scheduler, overwrite, resume, conventions
+    study,
+    case,
+    steps,
+    store_path,
+    out,
+    rerun_dir,
+    workers,
+    outputs,
+    scheduler,
+    overwrite,
+    resume,
+    conventions,
 ):
     """Run a grid-impact study and write its results folder.
 
@@ -145,6 +214,10 @@ def simulate_command(
     machine) resumes where it stopped when it is started again with the same --out; a different
     study in that folder is refused with what differs.
 
+    --rerun RESULTS_DIR --store NEW_STORE runs the study of an earlier results folder again on
+    another store (a newer data release); `mpvbench report RESULTS_DIR --compare OUT` puts the
+    two runs side by side.
+
     \b
     Examples:
       mpvbench simulate examples/study.toml --out results/demo
@@ -153,14 +226,26 @@ def simulate_command(
       mpvbench simulate --case 2 --out results/case2
       mpvbench simulate --case 1 --steps 96 --workers 2 --outputs metrics
       mpvbench simulate --case 2 --conventions pide --out results/case2-pide
+      mpvbench simulate --rerun results/demo --store store-2024-09 --out results/demo-2024-09
     """
     from mpvbench.simulate.cases import case_study
     from mpvbench.simulate.config import load_study
     from mpvbench.simulate.study import run_study
 
-    if (study is None) == (case is None):
+    if rerun_dir is not None:
+        if study is not None or case is not None:
+            raise click.UsageError("--rerun takes the study from RESULTS_DIR: drop STUDY/--case")
+        if steps is not None or conventions is not None:
+            raise click.UsageError(
+                "--rerun runs the study as it was run: drop --steps/--conventions"
+            )
+        if not store_path:
+            raise click.UsageError("--rerun needs the --store to run the study on")
+    elif (study is None) == (case is None):
         raise click.UsageError("give either a STUDY file or --case 1|2|3")
-    if case:
+    if rerun_dir is not None:
+        config = rerun_study(rerun_dir)
+    elif case:
         config = case_study(int(case), conventions=conventions or "mpvbench")
     else:
         config = load_study(study)
@@ -172,7 +257,11 @@ def simulate_command(
         config = dataclasses.replace(config, base=dataclasses.replace(config.base, n_steps=steps))
     needed = any(s.profile_source == "store" for s in config.scenarios())
     store = _resolve_store(store_path, needed=needed)
-    out_path = Path(out) if out else Path("results") / config.name
+    if rerun_dir is not None:
+        out_path = Path(out) if out else rerun_out(rerun_dir, store)
+        _note_same_data(rerun_dir, store)
+    else:
+        out_path = Path(out) if out else Path("results") / config.name
     result = run_study(
         config,
         store=store,
