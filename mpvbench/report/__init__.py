@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+from mpvbench.report.compare import build_comparison
 from mpvbench.report.html import REPORT_FILE, build_report
 
-__all__ = ["build_report", "REPORT_FILE"]
+__all__ = ["build_report", "build_comparison", "REPORT_FILE"]

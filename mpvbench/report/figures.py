@@ -13,6 +13,8 @@ SimBench grids (Europe/Berlin) at the start of each step.
   panel column per strategy.
 * :func:`voltage_heatmap` - voltage of every bus at every step of one scenario, coloured by the
   EN 50160 band.
+* :func:`comparison_figure` - the paper's four metrics per scenario, a bar per run (two runs of
+  a study side by side).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ __all__ = [
     "qcontrol_figure",
     "strategy_figure",
     "voltage_heatmap",
+    "comparison_figure",
 ]
 
 #: the paper's four metrics: column of metrics.parquet -> axis label
@@ -237,5 +240,55 @@ def voltage_heatmap(bus: pd.DataFrame, *, title: str = "") -> bytes | None:
     if title:
         ax.set_title(title)
     fig.colorbar(image, ax=ax, label="VM [pu] (EN 50160 band 0.90-1.10)")
+    fig.tight_layout()
+    return png_bytes(fig)
+
+
+def comparison_figure(
+    runs: dict[str, pd.DataFrame], *, labels: Sequence[str], metrics: Sequence[str] | None = None
+) -> bytes | None:
+    """The paper's metrics per scenario for two (or more) runs: a bar per run, a panel per metric.
+
+    Parameters
+    ----------
+    runs : dict of str to DataFrame
+        Run label -> one row per scenario (same index and order in every run), a column per
+        metric.
+    labels : sequence of str
+        The scenarios' labels on the x axis, in the order of the rows.
+    metrics : sequence of str, optional
+        Metric columns, one panel each (default: those of :data:`PAPER_METRICS` present in
+        every run).
+    """
+    frames = list(runs.values())
+    if not frames or not len(frames[0]):
+        return None
+    metrics = [m for m in (metrics or PAPER_METRICS) if all(m in f.columns for f in frames)]
+    if not metrics:
+        return None
+    plt = _pyplot()
+    n = len(frames[0])
+    x = np.arange(n, dtype=float)
+    width = 0.8 / len(runs)
+    fig, axes = plt.subplots(
+        1, len(metrics), figsize=(max(2.6, 0.5 * n + 1.4) * len(metrics), 3.4), squeeze=False
+    )
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        for k, (name, frame) in enumerate(runs.items()):
+            ax.bar(
+                x + (k - (len(runs) - 1) / 2) * width,
+                frame[metric].to_numpy(dtype=float),
+                width,
+                label=f"run {name}",
+            )
+        ax.set_title(PAPER_METRICS.get(metric, metric))
+        ax.set_xticks(x, list(labels), rotation=30, ha="right", fontsize="small")
+        ax.grid(True, axis="y", alpha=0.3)
+        values = np.concatenate([f[metric].to_numpy(dtype=float) for f in frames])
+        values = values[np.isfinite(values)]
+        if metric == "paper_vm_pu" and len(values):  # voltages near 1 pu: show the differences
+            span = max(float(values.max() - values.min()), 1e-4)
+            ax.set_ylim(float(values.min()) - span, float(values.max()) + span)
+    axes[0, -1].legend(fontsize="small")
     fig.tight_layout()
     return png_bytes(fig)
