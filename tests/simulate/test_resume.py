@@ -160,5 +160,10 @@ def test_workers_and_dask_cluster_give_identical_results(tmp_path):
         assert_same_results(serial.path, other.path)
     # the identity of the data is recorded: no store here
     ident = open_results(on_dask.path).identity
-    assert ident["store"] == {"path": None, "profiles_sha256": None, "ingest_ids": []}
+    assert ident["store"] == {
+        "path": None,
+        "profiles_sha256": None,
+        "ingest_ids": [],
+        "release_ids": [],
+    }
     assert ident["study"] == dataclasses.replace(study).to_dict()
