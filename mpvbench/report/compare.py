@@ -135,11 +135,7 @@ def _identity_rows(results: list) -> list[str]:
 def _study_differences(a, b) -> list[str]:
     from mpvbench.simulate.study import _differences
 
-    return [
-        d
-        for d in _differences({"study": a.config.to_dict()}, {"study": b.config.to_dict()}, 12)
-        if not d.startswith("study.outputs:")
-    ]
+    return _differences({"study": a.config.to_dict()}, {"study": b.config.to_dict()}, 12)
 
 
 def build_comparison(

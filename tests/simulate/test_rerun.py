@@ -8,6 +8,7 @@ the new store, its release ids and its profiles' hash, and the metrics follow th
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -15,7 +16,9 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
+import mpvbench
 from mpvbench.cli import cli
+from mpvbench.ingest import ingest
 from mpvbench.simulate.study import open_results, run_study, store_identity
 from tests.simulate._two_stores import RELEASE_B, SEEDS, make_store, short_demo_study
 
@@ -136,3 +139,22 @@ def test_results_without_release_ids_still_resume(first_run, tmp_path):
     (old / "run.json").write_text(json.dumps(doc), encoding="utf-8")
     result = run_study(short_demo_study(), store=store_a, out=old, progress=False)
     assert result.n_computed == 0
+
+
+@pytest.mark.shared
+def test_run_json_pins_the_release_a_store_was_ingested_from(mpvbench_release, tmp_path):
+    """The 2024-08 release ingested: a study's run.json names it among the store's releases."""
+    ingest(mpvbench_release, store=tmp_path / "store", progress=False)
+    store = mpvbench.open_store(tmp_path / "store")
+    study = short_demo_study()
+    study = dataclasses.replace(
+        study,
+        base=dataclasses.replace(study.base, n_steps=2, profile_source="simbench"),
+        sweep={},
+    )
+    result = run_study(study, store=store, out=tmp_path / "results", progress=False)
+    doc = json.loads((result.path / "run.json").read_text(encoding="utf-8"))
+    assert doc["store"]["release_ids"] == ["mpvbench-2024-08-01"]
+    assert doc["store"]["release_ids"] == sorted(
+        store.sql("SELECT DISTINCT release_id FROM releases")["release_id"]
+    )
