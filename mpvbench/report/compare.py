@@ -133,9 +133,14 @@ def _identity_rows(results: list) -> list[str]:
 
 
 def _study_differences(a, b) -> list[str]:
-    from mpvbench.simulate.study import _differences
+    from mpvbench.simulate.config import _flatten
 
-    return _differences({"study": a.config.to_dict()}, {"study": b.config.to_dict()}, 12)
+    fa, fb = _flatten(a.config.to_dict()), _flatten(b.config.to_dict())
+    return [
+        f"{key}: {fa.get(key, '<unset>')!r} in A, {fb.get(key, '<unset>')!r} in B"
+        for key in sorted(set(fa) | set(fb))
+        if fa.get(key, "<unset>") != fb.get(key, "<unset>")
+    ]
 
 
 def build_comparison(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import re
+import shutil
 from html.parser import HTMLParser
 
 import pandas as pd
@@ -141,6 +142,17 @@ def test_two_positional_folders_are_the_same_page(two_runs, tmp_path):
         _tables(out.read_text(encoding="utf-8"))["compare"]
         == _tables(via_option.read_text(encoding="utf-8"))["compare"]
     )
+
+
+def test_different_studies_are_named_on_the_page(two_runs, tmp_path):
+    run_a, run_b, _, _ = two_runs
+    other = tmp_path / "other"
+    shutil.copytree(run_b, other)
+    toml = (other / "study.toml").read_text(encoding="utf-8")
+    assert "\nseed = 7\n" in toml
+    (other / "study.toml").write_text(toml.replace("\nseed = 7\n", "\nseed = 8\n"), "utf-8")
+    page = build_comparison(run_a, other, tmp_path / "c.html").read_text(encoding="utf-8")
+    assert "The studies differ: seed: 7 in A, 8 in B." in page
 
 
 def test_single_folder_report_is_unchanged(two_runs):
