@@ -12,6 +12,7 @@ import click
 @click.option(
     "--compare",
     "compare_dir",
+    metavar="OTHER_DIR",
     type=click.Path(file_okay=False),
     help="Put RESULTS_DIR and this results folder side by side (same as a second folder).",
 )

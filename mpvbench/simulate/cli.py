@@ -160,6 +160,7 @@ def mpv_sources_lines(result) -> list[str]:
 @click.option(
     "--rerun",
     "rerun_dir",
+    metavar="RESULTS_DIR",
     type=click.Path(file_okay=False),
     help="Re-run the study of this results folder (its study.toml, as run) on --store; the "
     "results go to --out [default: RESULTS_DIR-rerun-<first 8 hex of the new profiles hash>].",
