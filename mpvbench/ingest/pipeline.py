@@ -147,6 +147,8 @@ READINGS_PARQUET_OPTIONS = {
     # dictionary pages only for the constant string columns, statistics only where queries filter
     "use_dictionary": ["system_id", "source_format", "source_file", "ingest_id"],
     "write_statistics": ["system_id", "ts", "source_file", "ingest_id"],
+    # stamps and line numbers step evenly: delta encoding writes faster and is 4x smaller
+    "column_encoding": {"ts": "DELTA_BINARY_PACKED", "source_row": "DELTA_BINARY_PACKED"},
 }
 #: The readings schema as written: constant string columns dictionary-encoded (no copies).
 _WRITE_SCHEMA = pa.schema(
@@ -275,17 +277,41 @@ def _value_hash(cols) -> np.ndarray:
     column; equal values give equal fingerprints, and a collision of unequal rows is as likely as
     that of two random 64-bit numbers.
     """
-    out = np.zeros(len(cols["p_w"]), dtype=np.uint64)
-    with np.errstate(over="ignore"):
-        for k, col in enumerate(VALUE_COLUMNS):
-            x = np.asarray(cols[col], dtype=np.float64)
-            x = np.where(np.isnan(x), np.nan, x + 0.0).view(np.uint64)  # one NaN; -0.0 == 0.0
-            x = x ^ _MIX[k]
-            x = (x ^ (x >> np.uint64(30))) * _MIX[1]
-            x = (x ^ (x >> np.uint64(27))) * _MIX[2]
-            x = x ^ (x >> np.uint64(31))
-            out = (out ^ x) * _MIX[3] + np.uint64(k + 1)
+    n = len(cols["p_w"])
+    out = np.zeros(n, dtype=np.uint64)
+    for k, col in enumerate(VALUE_COLUMNS):
+        x = np.asarray(cols[col], dtype=np.float64)
+        const = _constant(x)
+        if const is not None:  # a column of one value (often all absent): hash it once
+            x = np.array([const])
+        x = _mix_column(x, k)
+        # out = (out ^ x) * _MIX[3] + (k + 1), in place
+        np.bitwise_xor(out, x, out=out)
+        np.multiply(out, _MIX[3], out=out)
+        np.add(out, np.uint64(k + 1), out=out)
     return out
+
+
+def _constant(x: np.ndarray) -> float | None:
+    """The one value of a column holding only that value (NaN for all absent), else None."""
+    if not len(x):
+        return None
+    first = x[0]
+    if np.isnan(first):
+        return float("nan") if np.isnan(x).all() else None
+    return float(first) if (x == first).all() else None
+
+
+def _mix_column(x: np.ndarray, k: int) -> np.ndarray:
+    """The splitmix64 finaliser of column ``k``'s IEEE-754 bits (one NaN; -0.0 as 0.0)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        x = np.where(np.isnan(x), np.nan, x + 0.0).view(np.uint64)
+        np.bitwise_xor(x, _MIX[k], out=x)
+        for shift, mul in ((30, _MIX[1]), (27, _MIX[2])):
+            np.bitwise_xor(x, x >> np.uint64(shift), out=x)
+            np.multiply(x, mul, out=x)
+        np.bitwise_xor(x, x >> np.uint64(31), out=x)
+    return x
 
 
 def _years(ts_us: np.ndarray) -> np.ndarray:
@@ -351,6 +377,16 @@ def _run_reader(state) -> Iterator[Chunk]:
     return READERS[state.fmt](state.path, state.ctx)
 
 
+def _factorize_systems(system_id: pd.Series) -> tuple[np.ndarray, np.ndarray]:
+    """Codes and uniques (in order of appearance) of a chunk's ``system_id`` column; a chunk of
+    one system (every reader but the MPVBench release's) needs no hashing."""
+    sid = np.asarray(system_id, dtype=object)
+    first = sid[0]
+    if isinstance(first, str) and (sid == first).all():
+        return np.zeros(len(sid), dtype=np.intp), np.array([first], dtype=object)
+    return pd.factorize(sid)
+
+
 def _compact(chunk: Chunk, inverted: frozenset[str] = frozenset()) -> dict:
     """A chunk as plain numpy columns, with the sign of inverted meters flipped and the value
     fingerprint of every row (cheap to hand between processes)."""
@@ -366,7 +402,7 @@ def _compact(chunk: Chunk, inverted: frozenset[str] = frozenset()) -> dict:
         "sid_uniques": None,
     }
     if len(df):
-        codes, uniques = pd.factorize(np.asarray(df["system_id"], dtype=object))
+        codes, uniques = _factorize_systems(df["system_id"])
         out["sid_codes"] = codes
         out["sid_uniques"] = np.asarray(uniques, dtype=object)
         cols = {
@@ -424,10 +460,16 @@ class _PartWriter:
         info["parts"] = []
         if cols is None:
             return info
-        years = _years(cols["ts"])
-        if len(uniques) == 1 and (years == years[0]).all():
-            groups = [(str(uniques[0]), int(years[0]), None)]
+        ts = cols["ts"]
+        lo, hi = _years(np.array([ts.min(), ts.max()]))
+        if len(uniques) == 1 and lo == hi:
+            groups = [(str(uniques[0]), int(lo), None)]
+        elif len(uniques) == 1 and (np.diff(years := _years(ts)) >= 0).all():
+            # one system, in time order, across a new year: slices (views, no copies)
+            cuts = [0, *(np.flatnonzero(np.diff(years)) + 1).tolist(), len(ts)]
+            groups = [(str(uniques[0]), int(years[a]), slice(a, b)) for a, b in zip(cuts, cuts[1:])]
         else:
+            years = _years(ts)
             group = codes.astype(np.int64) * 10_000 + years
             groups = [
                 (str(uniques[g // 10_000]), int(g % 10_000), np.flatnonzero(group == g))

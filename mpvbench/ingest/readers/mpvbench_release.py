@@ -16,8 +16,8 @@ Accounting (one row = one cell = one line x one system column):
   is bad, or matches no accepted power cell, is a reject. So for both files
   ``accepted = rows_read - len(rejects)``.
 
-Both files are loaded whole (the release's files are a few MB); readings are yielded in chunks of
-``ctx.chunk_rows`` cells.
+Both files are loaded whole (the release's files are a few MB). Chunks of at most ``ctx.chunk_rows`` cells are yielded: first the rejects in
+file order, then the readings system by system (one system per chunk, lines in file order).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from mpvbench.errors import IngestError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     empty_readings,
+    empty_rejects,
     iter_line_blocks,
     localize,
     make_readings,
@@ -306,7 +307,6 @@ def read_mpvbench(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     n_sys = len(lines.systems)
     n_lines = len(lines.line_no)
     per_chunk = max(1, int(ctx.chunk_rows) // max(1, n_sys))
-    names = np.array(lines.systems, dtype=object)
     if kind == "p_watt":
         interval = _interval_s(path, lines)
         temp = None
@@ -321,22 +321,31 @@ def read_mpvbench(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
                     continue
                 v = np.where(t_ok[idx[have], c], other.values[idx[have], c], np.nan)
                 temp[have, k] = v
-        for start in range(0, max(n_lines, 0), per_chunk):
-            sl = slice(start, min(n_lines, start + per_chunk))
-            cells, bad = _cells_of(lines, sl)
-            ok = ~bad
-            line = cells[ok] // n_sys
-            ts = pd.Series(lines.ts_ns[line].view("datetime64[ns]")).dt.tz_localize("UTC")
-            readings = make_readings(
-                system_id=names[cells[ok] % n_sys],
-                ts=ts,
-                p_w=lines.values[sl].ravel()[ok],
-                temp_c=temp[sl].ravel()[ok] if temp is not None else None,
-                interval_s=interval,
-                source_row=lines.line_no[line],
-            )
-            rejects = _rejects(lines, cells[bad])
-            yield Chunk(readings=readings, rejects=rejects, rows_read=len(cells))
+        # One system per chunk: the pipeline writes each chunk to one partition without
+        # splitting it. The rejects come first, in file order (line by line, system by system).
+        max_cells = max(1, int(ctx.chunk_rows))
+        bad = lines.cell_bad
+        if bad.any():
+            cells = np.flatnonzero(bad.ravel())
+            for start in range(0, len(cells), max_cells):
+                part = cells[start : start + max_cells]
+                yield Chunk(
+                    readings=empty_readings(), rejects=_rejects(lines, part), rows_read=len(part)
+                )
+        ts_all = lines.ts_ns.view("datetime64[ns]")
+        for k, sid in enumerate(lines.systems):
+            ok_lines = np.flatnonzero(~bad[:, k])
+            for start in range(0, len(ok_lines), max_cells):
+                line = ok_lines[start : start + max_cells]
+                readings = make_readings(
+                    system_id=sid,
+                    ts=pd.Series(ts_all[line]).dt.tz_localize("UTC"),
+                    p_w=lines.values[line, k],
+                    temp_c=temp[line, k] if temp is not None else None,
+                    interval_s=interval,
+                    source_row=lines.line_no[line],
+                )
+                yield Chunk(readings=readings, rejects=empty_rejects(), rows_read=len(line))
         return
     # t_celsius: accounting only.
     extra: dict[int, str] = {}
