@@ -129,3 +129,48 @@ def test_real_release_stamp_convention_against_clear_sky(mpvbench_release):
     assert abs(off.median()) < 5
     # 40 min: well below the 60 min a DST-following clock would produce
     assert abs(summer - winter) < 40
+
+
+def _wide_without_sibling(path, n_fast: int, n_slow: int) -> pd.DataFrame:
+    """A ``p_watt`` file of ``n_fast`` lines 10 s apart, then ``n_slow`` lines 300 s apart, with
+    an empty cell, a bad stamp and a repeated line; returns the expected good cells (pandas)."""
+    rng = np.random.default_rng(3)
+    start = pd.Timestamp("2023-12-31 23:00:00")
+    steps = np.concatenate([np.full(n_fast, 10), np.full(n_slow, 300)])
+    wall = start + pd.to_timedelta(np.concatenate([[0], np.cumsum(steps[:-1])]), unit="s")
+    df = pd.DataFrame(
+        {
+            "time": wall.strftime("%Y-%m-%d %H:%M:%S"),
+            "1a": np.round(rng.uniform(0, 600, len(wall)), 1).astype(str),
+            "2b": np.round(rng.uniform(0, 600, len(wall)), 1).astype(str),
+        }
+    )
+    df.loc[7, "1a"] = ""
+    df.loc[11, "time"] = "2024-13-01 00:00:00"
+    df = pd.concat([df.iloc[:20], df.iloc[[19]], df.iloc[20:]], ignore_index=True)
+    path.write_text(df.to_csv(index=False, lineterminator="\n"))
+    cells = df.melt(id_vars="time", var_name="system_id", value_name="p_w")
+    cells["source_row"] = np.tile(np.arange(2, len(df) + 2), 2)
+    cells = cells[(cells["p_w"] != "") & (cells["time"] != "2024-13-01 00:00:00")]
+    cells["ts"] = pd.to_datetime(cells["time"]).dt.tz_localize("Etc/GMT-1").dt.tz_convert("UTC")
+    cells["p_w"] = cells["p_w"].astype(float)
+    return cells[["system_id", "source_row", "ts", "p_w"]]
+
+
+@pytest.mark.parametrize("chunk_rows", [500, 10**6])
+def test_power_file_without_sibling_is_read_the_same_in_any_chunks(tmp_path, chunk_rows):
+    """Read block by block (no t_celsius file, fixed offset): every cell as pandas reads it, the
+    same whatever the chunk size, one system per chunk, and the interval estimated from the
+    first 100,000 good stamps (60,000 lines at 10 s, then 300 s: median 10 s; over the whole
+    file it would be 300 s)."""
+    path = tmp_path / "p_watt.csv"
+    expected = _wide_without_sibling(path, 60_000, 90_000)
+    r, rej, n, chunks = collect(read_mpvbench, path, ReadContext(chunk_rows=chunk_rows))
+    assert n == 2 * 150_001
+    assert all(c.readings["system_id"].nunique() <= 1 for c in chunks)
+    assert max(len(c.readings) + len(c.rejects) for c in chunks) <= chunk_rows
+    got = r.sort_values(["system_id", "source_row"]).reset_index(drop=True)
+    exp = expected.sort_values(["system_id", "source_row"]).reset_index(drop=True)
+    pd.testing.assert_frame_equal(got[exp.columns], exp, check_dtype=False)
+    assert (r["interval_s"] == 10.0).all()
+    assert sorted(zip(rej.system_id, rej.source_row)) == [("1a", 9), ("1a", 13), ("2b", 13)]

@@ -22,6 +22,7 @@ file order, then the readings system by system (one system per chunk, lines in f
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -114,30 +115,45 @@ def _sibling(path: Path) -> Path | None:
     return None
 
 
-def _parse(path: Path, tz: str) -> _Lines:
+@dataclass
+class _Block:
+    """The lines of one block of a wide file (indexes in the dicts count from the block's start)."""
+
+    wall: np.ndarray
+    tbad: np.ndarray
+    values: np.ndarray
+    vbad: np.ndarray
+    line_no: np.ndarray
+    line_reason: dict[int, str]
+    cell_reason: dict[int, str]
+    raw: dict[int, str]
+
+
+def _header(path: Path) -> tuple[list[str], list[str], int]:
     names, header_line = split_header(path)
     if not names or names[0].lower() != "time" or len(names) < 2:
         raise IngestError(f"{path}: header must be 'time' followed by one column per system")
+    return names, names[1:], header_line
+
+
+def _blocks(
+    path: Path, tz: str, names: list[str], header_line: int, block_lines: int = 1_000_000
+) -> Iterator[_Block]:
+    """Parse a wide file block by block (a malformed overlong line is a line of its own)."""
+    n_sys = len(names) - 1
     systems = names[1:]
-    n_sys = len(systems)
-    walls: list[np.ndarray] = []
-    tbads: list[np.ndarray] = []
-    vals_parts: list[np.ndarray] = []
-    vbad_parts: list[np.ndarray] = []
-    line_nos: list[np.ndarray] = []
-    line_reason: dict[int, str] = {}
-    cell_reason: dict[int, str] = {}
-    raw: dict[int, str] = {}
-    offset = 0
-    for block in iter_line_blocks(path, skip_lines=header_line):
+    for block in iter_line_blocks(path, chunk_rows=block_lines, skip_lines=header_line):
         table, good, badpos, breasons = read_csv_block(block, names)
         n = len(block)
+        line_reason: dict[int, str] = {}
+        cell_reason: dict[int, str] = {}
+        raw: dict[int, str] = {}
         wall = np.full(n, np.datetime64("NaT"), dtype="datetime64[ns]")
         tbad = np.ones(n, dtype=bool)
         vals = np.full((n, n_sys), np.nan)
         vbad = np.zeros((n, n_sys), dtype=bool)
         for p, r in zip(badpos, breasons):
-            line_reason[offset + int(p)] = f"malformed line: {r}"
+            line_reason[int(p)] = f"malformed line: {r}"
         if len(good):
             aware, naive, bad, reasons = parse_time_strings(table.column(0), "time")
             has_aware = aware.notna().to_numpy()
@@ -149,37 +165,58 @@ def _parse(path: Path, tz: str) -> _Lines:
             wall[good] = naive_v
             tbad[good] = bad
             for j in np.flatnonzero(bad):
-                line_reason[offset + int(good[j])] = reasons[j] or "bad time"
+                line_reason[int(good[j])] = reasons[j] or "bad time"
             for k, sid in enumerate(systems):
                 v, vb, rs = to_float(table.column(k + 1), sid)
                 vals[good, k] = v
                 vbad[good, k] = vb
                 for j in np.flatnonzero(vb):
-                    cell_reason[(offset + int(good[j])) * n_sys + k] = rs[j] or "bad value"
+                    cell_reason[int(good[j]) * n_sys + k] = rs[j] or "bad value"
         rejected = tbad | vbad.any(axis=1)
         for i in np.flatnonzero(rejected):
-            raw[offset + int(i)] = block.text(int(i))
-        walls.append(wall)
-        tbads.append(tbad)
-        vals_parts.append(vals)
-        vbad_parts.append(vbad)
-        line_nos.append(block.line_no)
-        offset += n
-        for line_no, prefix, length in block.overlong:  # one malformed line each
-            walls.append(np.array([np.datetime64("NaT")], dtype="datetime64[ns]"))
-            tbads.append(np.ones(1, dtype=bool))
-            vals_parts.append(np.full((1, n_sys), np.nan))
-            vbad_parts.append(np.zeros((1, n_sys), dtype=bool))
-            line_nos.append(np.array([line_no], dtype=np.int64))
-            line_reason[offset] = overlong_reason(length)
-            raw[offset] = prefix
-            offset += 1
-    wall = np.concatenate(walls) if walls else np.array([], dtype="datetime64[ns]")
-    tbad = np.concatenate(tbads) if tbads else np.array([], dtype=bool)
-    vals = np.vstack(vals_parts) if vals_parts else np.empty((0, n_sys))
-    vbad = np.vstack(vbad_parts) if vbad_parts else np.empty((0, n_sys), dtype=bool)
-    line_no = np.concatenate(line_nos) if line_nos else np.array([], dtype=np.int64)
-    del walls, vals_parts, vbad_parts
+            raw[int(i)] = block.text(int(i))
+        line_no = block.line_no
+        if block.overlong:  # one malformed line each, after the block's lines
+            m = len(block.overlong)
+            wall = np.concatenate([wall, np.full(m, np.datetime64("NaT"), "datetime64[ns]")])
+            tbad = np.concatenate([tbad, np.ones(m, dtype=bool)])
+            vals = np.vstack([vals, np.full((m, n_sys), np.nan)])
+            vbad = np.vstack([vbad, np.zeros((m, n_sys), dtype=bool)])
+            extra = np.array([o[0] for o in block.overlong], dtype=np.int64)
+            line_no = np.concatenate([line_no, extra])
+            for j, (_line_no, prefix, length) in enumerate(block.overlong):
+                line_reason[n + j] = overlong_reason(length)
+                raw[n + j] = prefix
+        yield _Block(wall, tbad, vals, vbad, line_no, line_reason, cell_reason, raw)
+
+
+def _lines(path: Path, tz: str, systems: list[str], blocks: list[_Block]) -> _Lines:
+    """The lines of several blocks (in file order) as one :class:`_Lines`, in UTC."""
+    n_sys = len(systems)
+    line_reason: dict[int, str] = {}
+    cell_reason: dict[int, str] = {}
+    raw: dict[int, str] = {}
+    offset = 0
+    for b in blocks:
+        line_reason.update((offset + i, r) for i, r in b.line_reason.items())
+        cell_reason.update((offset * n_sys + c, r) for c, r in b.cell_reason.items())
+        raw.update((offset + i, r) for i, r in b.raw.items())
+        offset += len(b.line_no)
+    if len(blocks) == 1:
+        (b,) = blocks
+        wall, tbad, vals, vbad, line_no = b.wall, b.tbad, b.values, b.vbad, b.line_no
+    elif blocks:
+        wall = np.concatenate([b.wall for b in blocks])
+        tbad = np.concatenate([b.tbad for b in blocks])
+        vals = np.vstack([b.values for b in blocks])
+        vbad = np.vstack([b.vbad for b in blocks])
+        line_no = np.concatenate([b.line_no for b in blocks])
+    else:
+        wall = np.array([], dtype="datetime64[ns]")
+        tbad = np.array([], dtype=bool)
+        vals = np.empty((0, n_sys))
+        vbad = np.empty((0, n_sys), dtype=bool)
+        line_no = np.array([], dtype=np.int64)
     ts_ns, lbad, lreasons = _to_utc(wall, tbad, tz, line_no)
     for i, why in lreasons.items():
         if not tbad[i]:
@@ -201,6 +238,13 @@ def _parse(path: Path, tz: str) -> _Lines:
     )
 
 
+def _parse(path: Path, tz: str) -> _Lines:
+    """A whole wide file (the DST rules and the join of the sibling file see every line)."""
+    names, systems, header_line = _header(path)
+    blocks = list(_blocks(path, tz, names, header_line))
+    return _lines(path, tz, systems, blocks)
+
+
 def _raw_text(path: Path, line_no: int) -> str:
     from mpvbench.ingest.readers._common import raw_lines
 
@@ -219,6 +263,7 @@ def _occurrence(wall: np.ndarray) -> np.ndarray:
     return pd.Series(wall).groupby(wall, dropna=False).cumcount().to_numpy()
 
 
+@functools.lru_cache(maxsize=16)
 def _fixed_offset_s(tz: str) -> float | None:
     """UTC offset of a zone without DST or other changes since 1970 [s], else None."""
     try:
@@ -251,12 +296,24 @@ def _to_utc(
     return ts_ns, lbad, reasons
 
 
-def _interval_s(path: Path, lines: _Lines) -> float:
+#: Good stamps from which the interval of a file without one in its name is estimated.
+_INTERVAL_SAMPLE = 100_000
+
+
+def _step_from_name(path: Path) -> float | None:
+    """The averaging interval written in the file name (``p_watt_10s.csv``) [s], else None."""
     _kind, suffix, _gz = _split_name(path)
     m = _STEP_RE.search(suffix)
     if m:
         return float(int(m.group(1)) * (60 if m.group(2).lower() == "min" else 1))
-    stamps = np.unique(lines.ts_ns[~lines.line_bad][:100_000])
+    return None
+
+
+def _interval_s(path: Path, lines: _Lines) -> float:
+    step = _step_from_name(path)
+    if step is not None:
+        return step
+    stamps = np.unique(lines.ts_ns[~lines.line_bad][:_INTERVAL_SAMPLE])
     if len(stamps) < 2:
         return float("nan")
     return float(np.median(np.diff(stamps)) / 1e9)
@@ -283,6 +340,68 @@ def _rejects(
     )
 
 
+def _power_chunks(
+    lines: _Lines, interval: float, temp: np.ndarray | None, chunk_rows: int
+) -> Iterator[Chunk]:
+    """The chunks of the lines of a ``p_watt`` file, of at most ``chunk_rows`` cells each.
+
+    One system per chunk, so that the pipeline writes each chunk to one partition without
+    splitting it. The rejects come first, in file order (line by line, system by system).
+    """
+    max_cells = max(1, int(chunk_rows))
+    bad = lines.cell_bad
+    if bad.any():
+        cells = np.flatnonzero(bad.ravel())
+        for start in range(0, len(cells), max_cells):
+            part = cells[start : start + max_cells]
+            yield Chunk(
+                readings=empty_readings(), rejects=_rejects(lines, part), rows_read=len(part)
+            )
+    ts_all = lines.ts_ns.view("datetime64[ns]")
+    for k, sid in enumerate(lines.systems):
+        ok_lines = np.flatnonzero(~bad[:, k])
+        for start in range(0, len(ok_lines), max_cells):
+            line = ok_lines[start : start + max_cells]
+            readings = make_readings(
+                system_id=sid,
+                ts=pd.Series(ts_all[line]).dt.tz_localize("UTC"),
+                p_w=lines.values[line, k],
+                temp_c=temp[line, k] if temp is not None else None,
+                interval_s=interval,
+                source_row=lines.line_no[line],
+            )
+            yield Chunk(readings=readings, rejects=empty_rejects(), rows_read=len(line))
+
+
+def _stream_power(path: Path, tz: str, chunk_rows: int) -> Iterator[Chunk]:
+    """A ``p_watt`` file without a ``t_celsius`` sibling, in a zone of fixed offset: read and
+    yielded block by block (no line needs another's), in bounded memory.
+
+    The chunks hold what :func:`_parse` + :func:`_power_chunks` would give, block by block; the
+    interval comes from the name or from the first 100,000 good stamps, as for a whole file.
+    """
+    names, systems, header_line = _header(path)
+    interval = _step_from_name(path)
+    pending: list[_Block] = []
+    good = 0
+    block_lines = max(1, int(chunk_rows) // len(systems))
+    for block in _blocks(path, tz, names, header_line, block_lines):
+        pending.append(block)
+        good += int((~block.tbad).sum())
+        if interval is None and good < _INTERVAL_SAMPLE:
+            continue
+        lines = _lines(path, tz, systems, pending)
+        pending = []
+        if interval is None:
+            interval = _interval_s(path, lines)
+        yield from _power_chunks(lines, interval, None, chunk_rows)
+    if pending:
+        lines = _lines(path, tz, systems, pending)
+        if interval is None:
+            interval = _interval_s(path, lines)
+        yield from _power_chunks(lines, interval, None, chunk_rows)
+
+
 def read_mpvbench(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     """Read an MPVBench ``p_watt*.csv`` (readings) or ``t_celsius*.csv`` (accounting only).
 
@@ -301,8 +420,11 @@ def read_mpvbench(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     path = Path(path)
     kind, _suffix, _gz = _split_name(path)
     tz = ctx.tz or DEFAULT_TZ
-    lines = _parse(path, tz)
     sibling = _sibling(path)
+    if kind == "p_watt" and sibling is None and _fixed_offset_s(tz) is not None:
+        yield from _stream_power(path, tz, ctx.chunk_rows)
+        return
+    lines = _parse(path, tz)
     other = _parse(sibling, tz) if sibling is not None else None
     n_sys = len(lines.systems)
     n_lines = len(lines.line_no)
@@ -321,31 +443,7 @@ def read_mpvbench(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
                     continue
                 v = np.where(t_ok[idx[have], c], other.values[idx[have], c], np.nan)
                 temp[have, k] = v
-        # One system per chunk: the pipeline writes each chunk to one partition without
-        # splitting it. The rejects come first, in file order (line by line, system by system).
-        max_cells = max(1, int(ctx.chunk_rows))
-        bad = lines.cell_bad
-        if bad.any():
-            cells = np.flatnonzero(bad.ravel())
-            for start in range(0, len(cells), max_cells):
-                part = cells[start : start + max_cells]
-                yield Chunk(
-                    readings=empty_readings(), rejects=_rejects(lines, part), rows_read=len(part)
-                )
-        ts_all = lines.ts_ns.view("datetime64[ns]")
-        for k, sid in enumerate(lines.systems):
-            ok_lines = np.flatnonzero(~bad[:, k])
-            for start in range(0, len(ok_lines), max_cells):
-                line = ok_lines[start : start + max_cells]
-                readings = make_readings(
-                    system_id=sid,
-                    ts=pd.Series(ts_all[line]).dt.tz_localize("UTC"),
-                    p_w=lines.values[line, k],
-                    temp_c=temp[line, k] if temp is not None else None,
-                    interval_s=interval,
-                    source_row=lines.line_no[line],
-                )
-                yield Chunk(readings=readings, rejects=empty_rejects(), rows_read=len(line))
+        yield from _power_chunks(lines, interval, temp, ctx.chunk_rows)
         return
     # t_celsius: accounting only.
     extra: dict[int, str] = {}
