@@ -372,14 +372,18 @@ def _fsize_limit(nbytes):
 
 
 @pytest.mark.slow
-def test_a_full_disk_leaves_the_store_as_it_was(raw, tmp_path):
+def test_a_full_disk_leaves_the_store_as_it_was(tmp_path):
+    from mpvbench.sample import generate_sample
+
+    raw = tmp_path / "raw"
+    generate_sample(raw, seed=5, days=21)  # three weeks: ka-mystrom's readings exceed 512 kB
     first = tmp_path / "first"
     shutil.copytree(raw, first, ignore=shutil.ignore_patterns("ka-mystrom"))
     store = tmp_path / "store"
     assert _run(["ingest", str(first), "--store", str(store)]).returncode == 0
     before = tmp_path / "before"
     shutil.copytree(store, before)
-    # the ka-mystrom log is new: its readings (0.9 MB of Parquet) exceed a 512 kB file size
+    # the ka-mystrom log is new: its readings (0.78 MB of Parquet) exceed a 512 kB file size
     # limit (as `ulimit -f 512`), which the catalog (270 kB) and the manifest stay under
     result = _run(
         ["ingest", str(raw), "--store", str(store), "--no-progress"],
