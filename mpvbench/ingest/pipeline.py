@@ -625,8 +625,8 @@ class _FileState:
     drops: dict[str, list[np.ndarray]] = field(default_factory=dict)
     rejects: list[pd.DataFrame] = field(default_factory=list)
     duplicates: list[pd.DataFrame] = field(default_factory=list)
-    conflict_rows: dict[int, str] = field(default_factory=dict)  # row -> reason (raw filled later)
-    conflict_system: dict[int, str] = field(default_factory=dict)
+    # (row, system) -> reason, raw text filled in later (a wide line holds several systems)
+    conflict_rows: dict[tuple[int, str], str] = field(default_factory=dict)
     # readings files -> (system, file offsets, stamps, source rows) of rows taken as exact
     # duplicates by their value fingerprint: their values are compared before they are dropped
     dup_checks: dict[str, list] = field(default_factory=dict)
@@ -859,8 +859,7 @@ class _Ingest:
                             f"conflicting reading: the store already holds other values for "
                             f"system {sid!r} at {when}"
                         )
-                    state.conflict_rows[int(rows[i])] = reason
-                    state.conflict_system[int(rows[i])] = sid
+                    state.conflict_rows[(int(rows[i]), sid)] = reason
                 report.rows_quarantined += int(conflict.sum())
             accept_rows = np.sort(order[accept])  # back to file order
             drop = np.ones(len(ts), dtype=bool)
@@ -909,14 +908,14 @@ class _Ingest:
         self.evict_indexes()
         frames = list(state.rejects)
         if state.conflict_rows:
-            raw = raw_lines(state.path, set(state.conflict_rows))
+            raw = raw_lines(state.path, {row for row, _ in state.conflict_rows})
             frames.append(
                 pd.DataFrame(
                     {
-                        "source_row": list(state.conflict_rows),
-                        "raw": [raw.get(r, "") for r in state.conflict_rows],
+                        "source_row": [row for row, _ in state.conflict_rows],
+                        "raw": [raw.get(row, "") for row, _ in state.conflict_rows],
                         "reason": list(state.conflict_rows.values()),
-                        "system_id": [state.conflict_system[r] for r in state.conflict_rows],
+                        "system_id": [sid for _, sid in state.conflict_rows],
                     }
                 )
             )
@@ -1000,11 +999,10 @@ class _Ingest:
         bad_rows = {int(rows[i]) for i in bad}
         for i in bad:
             when = pd.Timestamp(int(stamps[i]), unit="us", tz="UTC").isoformat()
-            state.conflict_rows[int(rows[i])] = (
+            state.conflict_rows[(int(rows[i]), sid)] = (
                 f"conflicting reading: other values for system {sid!r} at {when} are already "
                 "accepted"
             )
-            state.conflict_system[int(rows[i])] = sid
         state.duplicates = [
             d[~d["source_row"].isin(bad_rows) | (d["system_id"] != sid)] for d in state.duplicates
         ]

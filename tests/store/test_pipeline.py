@@ -268,3 +268,21 @@ def test_a_file_still_being_written_is_read_again_when_complete(tmp_path):
     assert store.check() == []
     third = ingest(tmp_path / "raw", store=store, progress=False)
     assert {f.status for f in third.files} == {"already_ingested"}
+
+
+def test_conflicts_of_several_systems_on_one_wide_line_are_all_kept(tmp_path):
+    """A wide line holds several systems: each conflicting cell is its own quarantine row."""
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    (raw / "p_watt_a.csv").write_text(
+        "time,1a,1b\n2024-06-01 12:00:00,100.0,200.0\n2024-06-01 12:15:00,110.0,210.0\n"
+    )
+    (raw / "p_watt_b.csv").write_text("time,1a,1b\n2024-06-01 12:00:00,101.0,201.0\n")
+    store = mpvbench.open_store(tmp_path / "store")
+    report = ingest(raw, store=store, progress=False)
+    (b,) = [f for f in report.files if f.path == "p_watt_b.csv"]
+    assert (b.rows_read, b.rows_accepted, b.rows_quarantined) == (2, 0, 2)
+    q = store.quarantine()
+    assert sorted(q.system_id) == ["1a", "1b"] and set(q.source_row) == {2}
+    assert (q.raw == "2024-06-01 12:00:00,101.0,201.0").all()
+    assert store.check() == []
