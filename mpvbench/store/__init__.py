@@ -71,6 +71,30 @@ def check_read_only(query: str) -> None:
             )
 
 
+def _filters(
+    system_ids: Sequence[str] | str | None, start: Any, end: Any
+) -> tuple[list[str], list[Any]]:
+    """``WHERE`` terms and parameters for a system list and a half-open ``[start, end)``
+    (naive bounds are UTC)."""
+    where: list[str] = []
+    params: list[Any] = []
+    if isinstance(system_ids, str):
+        system_ids = [system_ids]
+    if system_ids is not None:
+        if not system_ids:
+            where.append("false")
+        else:
+            where.append(f"system_id IN ({', '.join('?' for _ in system_ids)})")
+            params.extend(system_ids)
+    for bound, op in ((start, ">="), (end, "<")):
+        if bound is not None:
+            ts = pd.Timestamp(bound)
+            ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
+            where.append(f"ts {op} ?")
+            params.append(ts.to_pydatetime())
+    return where, params
+
+
 class Store:
     """A folder of Parquet files with a manifest, queried through DuckDB views.
 
@@ -248,21 +272,7 @@ class Store:
         unknown = set(cols) - set(_schema.READINGS.names)
         if unknown:
             raise StoreError(f"unknown readings columns: {', '.join(sorted(unknown))}")
-        where, params = [], []
-        if isinstance(system_ids, str):
-            system_ids = [system_ids]
-        if system_ids is not None:
-            if not system_ids:
-                where.append("false")
-            else:
-                where.append(f"system_id IN ({', '.join('?' for _ in system_ids)})")
-                params.extend(system_ids)
-        for bound, op in ((start, ">="), (end, "<")):
-            if bound is not None:
-                ts = pd.Timestamp(bound)
-                ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
-                where.append(f"ts {op} ?")
-                params.append(ts.to_pydatetime())
+        where, params = _filters(system_ids, start, end)
         query = f"SELECT {', '.join(cols)} FROM readings"
         if where:
             query += " WHERE " + " AND ".join(where)
@@ -291,18 +301,7 @@ class Store:
             power ``p_w`` [W] with one column per system and a tz-aware UTC ``DatetimeIndex``
             of interval starts (NaN where missing).
         """
-        if isinstance(system_ids, str):
-            system_ids = [system_ids]
-        where, params = [], []
-        if system_ids is not None:
-            where.append(f"system_id IN ({', '.join('?' for _ in system_ids)})")
-            params.extend(system_ids)
-        for bound, op in ((start, ">="), (end, "<")):
-            if bound is not None:
-                ts = pd.Timestamp(bound)
-                ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
-                where.append(f"ts {op} ?")
-                params.append(ts.to_pydatetime())
+        where, params = _filters(system_ids, start, end)
         cols = ", ".join(_schema.PROFILES.names)
         query = f"SELECT {cols} FROM profiles"
         if where:
