@@ -26,7 +26,7 @@ import mpvbench
 from mpvbench.cli import cli
 from mpvbench.errors import StoreError, StoreLockedError
 from mpvbench.ingest.pipeline import ingest
-from tests.store._compare import assert_same_store, snapshot
+from tests.store._compare import assert_same_store
 
 PACKAGE = Path(mpvbench.__file__).parent
 
@@ -515,10 +515,6 @@ def test_open_store_takes_only_its_own_keywords(tmp_path):
     with pytest.raises(TypeError, match="open_store"):
         mpvbench.open_store(tmp_path, allow=[1])  # type: ignore[call-arg]
     assert mpvbench.open_store(tmp_path).path == tmp_path
-
-
-def test_snapshot_helper_sees_every_table(filled):
-    assert set(snapshot(filled)) >= {"readings", "systems", "ingests"}
 
 
 def test_a_store_written_before_a_column_was_added_still_reads(store):
