@@ -30,6 +30,7 @@ from __future__ import annotations
 import concurrent.futures
 import concurrent.futures.process
 import errno
+import functools
 import hashlib
 import logging
 import os
@@ -257,11 +258,24 @@ def _sha256(path: Path) -> tuple[str, int]:
     return digest.hexdigest(), size
 
 
+@functools.lru_cache(maxsize=8)
+def _zero_indices(n: int) -> pa.Array:
+    """n zeros as an int32 Arrow array (immutable, so shared by the columns of equal length)."""
+    return pa.array(np.zeros(n, dtype=np.int32))
+
+
 def _const(value: str, n: int, *, dictionary: bool = False) -> pa.Array:
     """A string column holding one value n times (built without a Python list)."""
-    indices = pa.array(np.zeros(n, dtype=np.int32))
-    column = pa.DictionaryArray.from_arrays(indices, pa.array([value]))
+    column = pa.DictionaryArray.from_arrays(_zero_indices(n), pa.array([value]), safe=False)
     return column if dictionary else column.cast(pa.string())
+
+
+def _float_column(x: np.ndarray) -> pa.Array:
+    """float64 values as an Arrow column, NaN (absent) as null; an all-absent column without a
+    scan of its values for nulls."""
+    if len(x) and np.isnan(x[0]) and np.isnan(x).all():
+        return pa.nulls(len(x), pa.float64())
+    return pa.array(x, pa.float64(), from_pandas=True)
 
 
 _MIX = np.array(
@@ -321,6 +335,9 @@ def _years(ts_us: np.ndarray) -> np.ndarray:
 
 def _ts_int(ts: pd.Series) -> np.ndarray:
     """Microseconds since the epoch, the store's resolution."""
+    values = ts.array
+    if isinstance(values, pd.arrays.DatetimeArray):  # tz-aware: its UTC datetime64 values
+        return values._ndarray.astype("datetime64[us]").view(np.int64)
     return ts.to_numpy(dtype="datetime64[us]").astype(np.int64)
 
 
@@ -379,7 +396,17 @@ def _run_reader(state) -> Iterator[Chunk]:
 
 def _factorize_systems(system_id: pd.Series) -> tuple[np.ndarray, np.ndarray]:
     """Codes and uniques (in order of appearance) of a chunk's ``system_id`` column; a chunk of
-    one system (every reader but the MPVBench release's) needs no hashing."""
+    one system (every reader but the MPVBench release's) needs no hashing, nor does a
+    categorical column (the MPVBench release's)."""
+    if isinstance(system_id.dtype, pd.CategoricalDtype):
+        cat_codes = system_id.cat.codes.to_numpy()
+        if not (cat_codes < 0).any():
+            if len(system_id.cat.categories) == 1:
+                return np.zeros(len(cat_codes), dtype=np.intp), np.array(
+                    [system_id.cat.categories[0]], dtype=object
+                )
+            codes, used = pd.factorize(cat_codes)
+            return codes, np.asarray(system_id.cat.categories[used], dtype=object)
     sid = np.asarray(system_id, dtype=object)
     first = sid[0]
     if isinstance(first, str) and (sid == first).all():
@@ -498,7 +525,7 @@ class _PartWriter:
             "ts": pa.array(cols["ts"], pa.int64()).view(_schema.UTC_TS),
         }
         for col in VALUE_COLUMNS:  # NaN (absent) is stored as null
-            arrays[col] = pa.array(cols[col], pa.float64(), from_pandas=True)
+            arrays[col] = _float_column(cols[col])
         arrays["source_format"] = _const(self.fmt, n, dictionary=True)
         arrays["source_file"] = _const(self.source_file, n, dictionary=True)
         arrays["source_row"] = pa.array(cols["source_row"], pa.int64())

@@ -21,8 +21,8 @@ def empty_readings() -> pd.DataFrame:
 
 
 def empty_rejects() -> pd.DataFrame:
-    """A rejects frame with no rows."""
-    return make_rejects([], [], [], [])
+    """A rejects frame with no rows (a copy of one built once: building a frame costs more)."""
+    return _EMPTY_REJECTS.copy()
 
 
 def make_readings(
@@ -46,17 +46,22 @@ def make_readings(
             return np.full(n, float(v))
         return np.asarray(v, dtype=np.float64)
 
-    sid = np.asarray(system_id, dtype=object)
-    if sid.ndim == 0:
-        sid = np.full(n, sid.item(), dtype=object)
+    if isinstance(system_id, pd.Categorical):  # one code per row, no string per row
+        sid = system_id
+    else:
+        sid = np.asarray(system_id, dtype=object)
+        if sid.ndim == 0:
+            sid = np.full(n, sid.item(), dtype=object)
     if isinstance(ts, pd.Series) and str(ts.dtype) == "datetime64[ns, UTC]":
         ts_col = ts.reset_index(drop=True)
+    elif isinstance(ts, pd.DatetimeIndex) and str(ts.dtype) == "datetime64[ns, UTC]":
+        ts_col = pd.Series(ts, copy=False)
     elif n:
         ts_col = pd.Series(pd.DatetimeIndex(ts).tz_convert("UTC"), dtype="datetime64[ns, UTC]")
     else:
         ts_col = pd.Series([], dtype="datetime64[ns, UTC]")
     cols = {
-        "system_id": pd.Series(sid, dtype=object),
+        "system_id": pd.Series(sid, dtype=None if isinstance(sid, pd.Categorical) else object),
         "ts": ts_col,
         "p_w": p,
         "e_wh": _col(e_wh),
@@ -92,3 +97,6 @@ def combine_reasons(
             reasons[i] = rs[i]
         bad |= mask
     return bad, reasons
+
+
+_EMPTY_REJECTS = make_rejects([], [], [], [])

@@ -27,14 +27,17 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 from mpvbench.errors import IngestError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
+    LineBlock,
     empty_readings,
     empty_rejects,
     iter_line_blocks,
@@ -78,7 +81,11 @@ class _Lines:
     line_reason: dict[int, str]  # line index -> reason
     cell_reason: dict[int, str]  # cell index -> reason (value failures)
     raw: dict[int, str]  # line index -> raw text, for lines with a rejected cell
-    occurrence: np.ndarray  # per line: n-th line with this wall time (0-based)
+
+    @functools.cached_property
+    def occurrence(self) -> np.ndarray:
+        """Per line: n-th line with this wall time (0-based), for the join of the two files."""
+        return _occurrence(self.wall)
 
     @property
     def cell_bad(self) -> np.ndarray:
@@ -143,18 +150,31 @@ def _blocks(
     n_sys = len(names) - 1
     systems = names[1:]
     for block in iter_line_blocks(path, chunk_rows=block_lines, skip_lines=header_line):
-        table, good, badpos, breasons = read_csv_block(block, names)
         n = len(block)
         line_reason: dict[int, str] = {}
         cell_reason: dict[int, str] = {}
         raw: dict[int, str] = {}
-        wall = np.full(n, np.datetime64("NaT"), dtype="datetime64[ns]")
-        tbad = np.ones(n, dtype=bool)
-        vals = np.full((n, n_sys), np.nan)
-        vbad = np.zeros((n, n_sys), dtype=bool)
+        typed = _typed_block(block, names)
+        if typed is not None:
+            good, badpos, breasons, t_wall, t_vals = typed
+            if len(good) == n:
+                wall, vals = t_wall, t_vals
+            else:
+                wall = np.full(n, np.datetime64("NaT"), dtype="datetime64[ns]")
+                vals = np.full((n, n_sys), np.nan, order="F")
+                wall[good], vals[good] = t_wall, t_vals
+            tbad = np.ones(n, dtype=bool)
+            tbad[good] = False
+            vbad = np.zeros((n, n_sys), dtype=bool)
+        else:
+            table, good, badpos, breasons = read_csv_block(block, names)
+            wall = np.full(n, np.datetime64("NaT"), dtype="datetime64[ns]")
+            tbad = np.ones(n, dtype=bool)
+            vals = np.full((n, n_sys), np.nan, order="F")
+            vbad = np.zeros((n, n_sys), dtype=bool)
         for p, r in zip(badpos, breasons):
             line_reason[int(p)] = f"malformed line: {r}"
-        if len(good):
+        if typed is None and len(good):
             aware, naive, bad, reasons = parse_time_strings(table.column(0), "time")
             has_aware = aware.notna().to_numpy()
             naive_v = naive.to_numpy(dtype="datetime64[ns]").copy()
@@ -172,7 +192,7 @@ def _blocks(
                 vbad[good, k] = vb
                 for j in np.flatnonzero(vb):
                     cell_reason[int(good[j]) * n_sys + k] = rs[j] or "bad value"
-        rejected = tbad | vbad.any(axis=1)
+        rejected = tbad if typed is not None else tbad | vbad.any(axis=1)
         for i in np.flatnonzero(rejected):
             raw[int(i)] = block.text(int(i))
         line_no = block.line_no
@@ -188,6 +208,78 @@ def _blocks(
                 line_reason[n + j] = overlong_reason(length)
                 raw[n + j] = prefix
         yield _Block(wall, tbad, vals, vbad, line_no, line_reason, cell_reason, raw)
+
+
+def _typed_block(
+    block: LineBlock, names: list[str]
+) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray, np.ndarray] | None:
+    """Fast parse of a block whose stamps are all naive ISO-8601 and whose cells are all finite
+    numbers: the CSV parser converts them straight to datetime64 and float64.
+
+    Returns ``(good, bad, reasons, wall, values)`` as :func:`read_csv_block` + the per-cell
+    path would (``good`` lines; ``bad`` lines with the wrong number of fields, and why; the wall
+    times and the ``len(good) x systems`` values [W] of the good lines, column-major), or None
+    when any cell of the block needs the per-cell path (an empty, non-numeric or non-finite
+    value, a stamp with an offset or not ISO-8601, an epoch stamp, a quote or a stray carriage
+    return): that path then reads the whole block, with a reason per rejected cell.
+    """
+    n = len(block)
+    if not n or len(set(names)) != len(names) or b"\r" in block.data or b'"' in block.data:
+        return None
+    first = block.text(0).split(",", 1)[0]
+    try:  # all-digit stamps are epoch seconds on the per-cell path
+        float(first)
+        return None
+    except ValueError:
+        pass
+    import pyarrow.csv as pacsv
+
+    invalid: list[tuple[int, str]] = []
+    unplaced: list[int] = []  # a bad row the parser cannot place: the per-cell path reads it
+
+    def _handler(row: Any) -> str:
+        if row.number is None:
+            unplaced.append(1)
+        else:
+            found = f"expected {row.expected_columns} fields, found {row.actual_columns}"
+            invalid.append((int(row.number) - 1, found))
+        return "skip"
+
+    types = {name: pa.float64() for name in names[1:]}
+    types[names[0]] = pa.timestamp("ns")
+    try:
+        table = pacsv.read_csv(
+            pa.py_buffer(block.data),
+            read_options=pacsv.ReadOptions(column_names=list(names), block_size=1 << 22),
+            parse_options=pacsv.ParseOptions(invalid_row_handler=_handler),
+            convert_options=pacsv.ConvertOptions(
+                column_types=types,
+                null_values=[],
+                strings_can_be_null=False,
+                quoted_strings_can_be_null=False,
+            ),
+        )
+    except (pa.ArrowInvalid, pa.ArrowNotImplementedError):
+        return None
+    if unplaced:
+        return None
+    invalid.sort()
+    bad = np.array([i for i, _ in invalid], dtype=np.int64)
+    if len(bad):
+        mask = np.ones(n, dtype=bool)
+        mask[bad] = False
+        good = np.flatnonzero(mask)
+    else:
+        good = np.arange(n, dtype=np.int64)
+    if table.num_rows != len(good):
+        return None
+    values = np.empty((len(good), len(names) - 1), order="F")
+    for k, name in enumerate(names[1:]):
+        values[:, k] = table.column(name).to_numpy()
+    if not np.isfinite(values).all():
+        return None
+    wall = table.column(0).cast(pa.int64()).to_numpy().view("datetime64[ns]")
+    return good, bad, [r for _, r in invalid], wall, values
 
 
 def _lines(path: Path, tz: str, systems: list[str], blocks: list[_Block]) -> _Lines:
@@ -234,7 +326,6 @@ def _lines(path: Path, tz: str, systems: list[str], blocks: list[_Block]) -> _Li
         line_reason=line_reason,
         cell_reason=cell_reason,
         raw=raw,
-        occurrence=_occurrence(wall),
     )
 
 
@@ -358,19 +449,27 @@ def _power_chunks(
                 readings=empty_readings(), rejects=_rejects(lines, part), rows_read=len(part)
             )
     ts_all = lines.ts_ns.view("datetime64[ns]")
+    all_good = not bad.any()
+    n_lines = len(lines.line_no)
     for k, sid in enumerate(lines.systems):
-        ok_lines = np.flatnonzero(~bad[:, k])
-        for start in range(0, len(ok_lines), max_cells):
-            line = ok_lines[start : start + max_cells]
+        ok_lines = None if all_good else np.flatnonzero(~bad[:, k])
+        n_ok = n_lines if ok_lines is None else len(ok_lines)
+        for start in range(0, n_ok, max_cells):
+            if ok_lines is None:  # every cell good: slices of the line arrays, no copies
+                line: slice | np.ndarray = slice(start, min(n_ok, start + max_cells))
+                n = line.stop - line.start
+            else:
+                line = ok_lines[start : start + max_cells]
+                n = len(line)
             readings = make_readings(
-                system_id=sid,
-                ts=pd.Series(ts_all[line]).dt.tz_localize("UTC"),
+                system_id=pd.Categorical.from_codes(np.zeros(n, dtype=np.int8), [sid]),
+                ts=pd.DatetimeIndex(ts_all[line]).tz_localize("UTC"),
                 p_w=lines.values[line, k],
                 temp_c=temp[line, k] if temp is not None else None,
                 interval_s=interval,
                 source_row=lines.line_no[line],
             )
-            yield Chunk(readings=readings, rejects=empty_rejects(), rows_read=len(line))
+            yield Chunk(readings=readings, rejects=empty_rejects(), rows_read=n)
 
 
 def _stream_power(path: Path, tz: str, chunk_rows: int) -> Iterator[Chunk]:
@@ -384,7 +483,7 @@ def _stream_power(path: Path, tz: str, chunk_rows: int) -> Iterator[Chunk]:
     interval = _step_from_name(path)
     pending: list[_Block] = []
     good = 0
-    block_lines = max(1, int(chunk_rows) // len(systems))
+    block_lines = max(1, int(chunk_rows))  # a chunk holds one system's cells of a block
     for block in _blocks(path, tz, names, header_line, block_lines):
         pending.append(block)
         good += int((~block.tbad).sum())
