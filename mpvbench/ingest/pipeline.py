@@ -27,6 +27,7 @@ Rules (also in the README):
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import concurrent.futures.process
 import errno
@@ -275,6 +276,8 @@ def _float_column(x: np.ndarray) -> pa.Array:
     scan of its values for nulls."""
     if len(x) and np.isnan(x[0]) and np.isnan(x).all():
         return pa.nulls(len(x), pa.float64())
+    if not np.isnan(x).any():  # no absent value: the buffer as it is, without a null mask
+        return pa.array(x, pa.float64())
     return pa.array(x, pa.float64(), from_pandas=True)
 
 
@@ -313,13 +316,19 @@ def _constant(x: np.ndarray) -> float | None:
     first = x[0]
     if np.isnan(first):
         return float("nan") if np.isnan(x).all() else None
+    if x[-1] != first or (x[:: max(1, len(x) // 64)] != first).any():  # a cheap look first
+        return None
     return float(first) if (x == first).all() else None
 
 
 def _mix_column(x: np.ndarray, k: int) -> np.ndarray:
     """The splitmix64 finaliser of column ``k``'s IEEE-754 bits (one NaN; -0.0 as 0.0)."""
     with np.errstate(over="ignore", invalid="ignore"):
-        x = np.where(np.isnan(x), np.nan, x + 0.0).view(np.uint64)
+        x = x + 0.0  # a copy, -0.0 as 0.0
+        nan = np.isnan(x)
+        if nan.any():
+            x[nan] = np.nan  # one NaN bit pattern
+        x = x.view(np.uint64)
         np.bitwise_xor(x, _MIX[k], out=x)
         for shift, mul in ((30, _MIX[1]), (27, _MIX[2])):
             np.bitwise_xor(x, x >> np.uint64(shift), out=x)
@@ -384,6 +393,8 @@ def _prefetch(chunks: Iterator[Chunk], depth: int = 2) -> Iterator[Chunk]:
 
 #: Partition key indexes kept in memory between files (each costs 16 bytes a reading).
 _CACHED_PARTITIONS = 2
+#: Chunks whose Parquet encoding may wait in the writer thread at once (bounds their memory).
+_WRITES_AHEAD = 2
 #: Files larger than this are streamed in the main process rather than sent to a worker whole.
 _WORKER_MAX_BYTES = 512 * 2**20
 
@@ -472,6 +483,37 @@ class _PartWriter:
         self.writers: dict[str, pq.ParquetWriter] = {}
         self.counts: dict[str, int] = {}
         self.written: list[str] = []
+        # Parquet encoding runs in one writer thread (it releases the GIL), in submission order,
+        # while the caller parses and de-duplicates the next chunks.
+        self._thread: concurrent.futures.ThreadPoolExecutor | None = None
+        self._pending: collections.deque[concurrent.futures.Future] = collections.deque()
+
+    def _submit(self, writer: pq.ParquetWriter, table: pa.Table) -> None:
+        """Write ``table`` in the writer thread; at most ``_WRITES_AHEAD`` writes wait at once
+        (the error of a failed write is raised here or in :meth:`close`)."""
+        if self._thread is None:
+            self._thread = concurrent.futures.ThreadPoolExecutor(
+                max_workers=1, thread_name_prefix="mpvbench-writer"
+            )
+        self._pending.append(self._thread.submit(self._write_table, writer, table))
+        while len(self._pending) > _WRITES_AHEAD:
+            self._pending.popleft().result()
+
+    def _write_table(self, writer: pq.ParquetWriter, table: pa.Table) -> None:
+        writer.write_table(table, row_group_size=1 << 20)
+        if self.checkpoints:  # in write order: no other checkpoint runs while a file is read
+            checkpoint("readings chunk written")
+
+    def _drain(self) -> None:
+        """Wait for every submitted write (raising the first error)."""
+        try:
+            while self._pending:
+                self._pending.popleft().result()
+        finally:
+            self._pending.clear()
+            if self._thread is not None:
+                self._thread.shutdown(wait=True)
+                self._thread = None
 
     def add(self, chunk: Chunk) -> dict:
         """Write one reader chunk; return what the main process needs to de-duplicate it."""
@@ -542,15 +584,14 @@ class _PartWriter:
             self.writers[rel] = writer
             self.counts[rel] = 0
             self.written.append(rel)
-        writer.write_table(table, row_group_size=1 << 20)
+        self._submit(writer, table)
         offset = self.counts[rel]
         self.counts[rel] += n
-        if self.checkpoints:
-            checkpoint("readings chunk written")
         return rel, offset
 
     def close(self) -> list[str]:
         try:
+            self._drain()
             for writer in self.writers.values():
                 writer.close()
         except OSError as exc:
@@ -560,9 +601,13 @@ class _PartWriter:
         return self.written
 
     def remove(self) -> None:
-        self.close()
-        for rel in self.written:
-            (self.root / rel).unlink(missing_ok=True)
+        try:
+            self.close()
+        except StoreWriteError:  # the files are removed whatever made their writes fail
+            pass
+        finally:
+            for rel in self.written:
+                (self.root / rel).unlink(missing_ok=True)
 
 
 class StoreWriteError(StoreError):

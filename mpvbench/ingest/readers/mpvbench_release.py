@@ -250,7 +250,7 @@ def _typed_block(
     try:
         table = pacsv.read_csv(
             pa.py_buffer(block.data),
-            read_options=pacsv.ReadOptions(column_names=list(names), block_size=1 << 22),
+            read_options=pacsv.ReadOptions(column_names=list(names), use_threads=False),
             parse_options=pacsv.ParseOptions(invalid_row_handler=_handler),
             convert_options=pacsv.ConvertOptions(
                 column_types=types,
