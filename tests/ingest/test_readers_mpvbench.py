@@ -174,3 +174,56 @@ def test_power_file_without_sibling_is_read_the_same_in_any_chunks(tmp_path, chu
     pd.testing.assert_frame_equal(got[exp.columns], exp, check_dtype=False)
     assert (r["interval_s"] == 10.0).all()
     assert sorted(zip(rej.system_id, rej.source_row)) == [("1a", 9), ("1a", 13), ("2b", 13)]
+
+
+def _mixed_wide(path, n_lines=20_000):
+    """A wide file of clean blocks and blocks that need the per-cell path (blocks are at least
+    64 KiB, about 1,800 lines here)."""
+    rng = np.random.default_rng(7)
+    t = pd.date_range("2024-05-01", periods=n_lines, freq="10s")
+    lines = ["time,1a,2b"]
+    for i, ts in enumerate(t):
+        a = f"{rng.normal(300, 100):.{i % 9}f}"
+        b = f"{rng.random() * 10 ** (i % 7 - 3):.6e}" if i % 2 else str(i % 1000)
+        lines.append(f"{ts:%Y-%m-%d %H:%M:%S},{a},{b}")
+    lines[101] = lines[101].rsplit(",", 1)[0] + ",abc"  # not a number
+    lines[1500] = lines[1500].rsplit(",", 1)[0] + ","  # empty cell
+    lines[2000] += ",7"  # one field too many
+    lines[2500] = "2024-05-01T06:56:40Z," + lines[2500].split(",", 1)[1]  # stamp with offset
+    lines[2700] = lines[2700].rsplit(",", 1)[0] + ",inf"  # not finite
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_typed_blocks_read_as_the_per_cell_path(tmp_path, monkeypatch):
+    """Blocks parsed straight to float64/datetime64 give exactly what the per-cell path gives
+    (values, stamps, line numbers, rejects and reasons), and blocks with a bad cell fall back to
+    it: the same file read with the fast path disabled is the reference."""
+    from mpvbench.ingest.readers import mpvbench_release as mr
+
+    path = tmp_path / "p_watt_10s.csv"
+    _mixed_wide(path)
+    used = []
+    typed = mr._typed_block
+
+    def spy(block, names):
+        out = typed(block, names)
+        used.append(out is not None)
+        return out
+
+    monkeypatch.setattr(mr, "_typed_block", spy)
+    fast, fast_rej, n, _ = collect(read_mpvbench, path, ReadContext(chunk_rows=400))
+    assert any(used) and not all(used)  # both paths were taken
+    monkeypatch.setattr(mr, "_typed_block", lambda block, names: None)
+    slow, slow_rej, n_slow, _ = collect(read_mpvbench, path, ReadContext(chunk_rows=400))
+    assert n == n_slow == 2 * 20_000
+    pd.testing.assert_frame_equal(fast, slow)
+    pd.testing.assert_frame_equal(fast_rej, slow_rej)
+    reasons = dict(zip(zip(fast_rej.system_id, fast_rej.source_row), fast_rej.reason))
+    assert reasons[("2b", 102)] == "field '2b': 'abc' is not a number"
+    assert reasons[("2b", 1501)] == "field '2b': empty or missing"
+    assert reasons[("1a", 2001)] == "malformed line: expected 3 fields, found 4"
+    assert "not a finite number" in reasons[("2b", 2701)]
+    # the stamp with an offset is read as the instant it names (06:56:40 UTC)
+    one = fast.set_index(["system_id", "source_row"])
+    assert one.loc[("1a", 2501), "ts"] == utc("2024-05-01 06:56:40")
+    assert one.loc[("1a", 2), "ts"] == utc("2024-04-30 23:00:00")  # naive at UTC+01:00
