@@ -292,21 +292,33 @@ def _value_hash(cols) -> np.ndarray:
 
     splitmix64 finalisers over the IEEE-754 bits of each value column, combined column by
     column; equal values give equal fingerprints, and a collision of unequal rows is as likely as
-    that of two random 64-bit numbers.
+    that of two random 64-bit numbers. Computed in slices of :data:`_HASH_SLICE` rows, so that
+    the intermediate arrays stay in the processor's cache.
     """
     n = len(cols["p_w"])
-    out = np.zeros(n, dtype=np.uint64)
+    columns = []
     for k, col in enumerate(VALUE_COLUMNS):
         x = np.asarray(cols[col], dtype=np.float64)
         const = _constant(x)
         if const is not None:  # a column of one value (often all absent): hash it once
-            x = np.array([const])
-        x = _mix_column(x, k)
-        # out = (out ^ x) * _MIX[3] + (k + 1), in place
-        np.bitwise_xor(out, x, out=out)
-        np.multiply(out, _MIX[3], out=out)
-        np.add(out, np.uint64(k + 1), out=out)
+            columns.append((True, _mix_column(np.array([const]), k)))
+        else:
+            columns.append((False, x))
+    out = np.zeros(n, dtype=np.uint64)
+    for a in range(0, n, _HASH_SLICE):
+        part = out[a : a + _HASH_SLICE]
+        for k, (mixed, x) in enumerate(columns):
+            h = x if mixed else _mix_column(x[a : a + _HASH_SLICE], k)
+            # part = (part ^ h) * _MIX[3] + (k + 1), in place
+            np.bitwise_xor(part, h, out=part)
+            np.multiply(part, _MIX[3], out=part)
+            np.add(part, np.uint64(k + 1), out=part)
     return out
+
+
+#: Rows per slice of the value fingerprint (a few arrays of this many 8-byte values fit in the
+#: processor's second-level cache).
+_HASH_SLICE = 1 << 15
 
 
 def _constant(x: np.ndarray) -> float | None:
@@ -329,11 +341,12 @@ def _mix_column(x: np.ndarray, k: int) -> np.ndarray:
         if nan.any():
             x[nan] = np.nan  # one NaN bit pattern
         x = x.view(np.uint64)
+        tmp = np.empty_like(x)
         np.bitwise_xor(x, _MIX[k], out=x)
         for shift, mul in ((30, _MIX[1]), (27, _MIX[2])):
-            np.bitwise_xor(x, x >> np.uint64(shift), out=x)
+            np.bitwise_xor(x, np.right_shift(x, np.uint64(shift), out=tmp), out=x)
             np.multiply(x, mul, out=x)
-        np.bitwise_xor(x, x >> np.uint64(31), out=x)
+        np.bitwise_xor(x, np.right_shift(x, np.uint64(31), out=tmp), out=x)
     return x
 
 

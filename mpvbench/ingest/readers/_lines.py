@@ -169,8 +169,9 @@ class LineBlock:
         return LineBlock(data, self.line_no[idx], starts, starts + lengths)
 
 
-def _split_block(buf: bytes, first_line: int) -> LineBlock:
-    """Split a buffer of complete lines (each ending with ``\\n``) into a :class:`LineBlock`."""
+def _split_block(buf: bytes, first_line: int) -> tuple[LineBlock, int]:
+    """Split a buffer of complete lines (each ending with ``\\n``) into a :class:`LineBlock`;
+    also return the number of physical lines in the buffer."""
     arr = np.frombuffer(buf, dtype=np.uint8)
     nl = np.flatnonzero(arr == 10).astype(np.int64)
     starts = np.empty(len(nl), dtype=np.int64)
@@ -185,15 +186,15 @@ def _split_block(buf: bytes, first_line: int) -> LineBlock:
     line_no = np.arange(first_line, first_line + len(nl), dtype=np.int64)
     keep = ends > starts
     if keep.all() and not has_cr.any():
-        return LineBlock(buf, line_no, starts, ends)
+        return LineBlock(buf, line_no, starts, ends), len(nl)
     idx = np.flatnonzero(keep)
     block = LineBlock(buf, line_no, starts, ends)
     if has_cr.any():
         # Rebuild so that every line ends with a bare "\n".
-        return block.subset(idx)
+        return block.subset(idx), len(nl)
     if len(idx) == len(nl):
-        return block
-    return block.subset(idx)
+        return block, len(nl)
+    return block.subset(idx), len(nl)
 
 
 def _may_grow(path: Path) -> bool:
@@ -302,9 +303,8 @@ def iter_line_blocks(
                     body.decode("utf-8")
                 except UnicodeDecodeError:  # parsers need valid text: bad bytes become U+FFFD
                     body = body.decode("utf-8", errors="replace").encode("utf-8")
-            block = _split_block(body, next_line)
-            n_phys = len(block) if len(block) == len(block.line_no) and block._starts is None else 0
-            next_line += n_phys or body.count(b"\n")
+            block, n_phys = _split_block(body, next_line)
+            next_line += n_phys
             if len(block) and int((block.ends - block.starts).max()) > MAX_LINE_BYTES:
                 too_long = (block.ends - block.starts) > MAX_LINE_BYTES
                 for i in np.flatnonzero(too_long):

@@ -463,7 +463,7 @@ def _power_chunks(
                 n = len(line)
             readings = make_readings(
                 system_id=pd.Categorical.from_codes(np.zeros(n, dtype=np.int8), [sid]),
-                ts=pd.DatetimeIndex(ts_all[line]).tz_localize("UTC"),
+                ts=pd.DatetimeIndex(ts_all[line], copy=False).tz_localize("UTC"),
                 p_w=lines.values[line, k],
                 temp_c=temp[line, k] if temp is not None else None,
                 interval_s=interval,
