@@ -173,17 +173,20 @@ def _split_block(buf: bytes, first_line: int) -> tuple[LineBlock, int]:
     """Split a buffer of complete lines (each ending with ``\\n``) into a :class:`LineBlock`;
     also return the number of physical lines in the buffer."""
     arr = np.frombuffer(buf, dtype=np.uint8)
-    nl = np.flatnonzero(arr == 10).astype(np.int64)
+    nl = np.flatnonzero(arr == 10).astype(np.int64, copy=False)
     starts = np.empty(len(nl), dtype=np.int64)
     if len(nl):
         starts[0] = 0
-        starts[1:] = nl[:-1] + 1
-    ends = nl.copy()
-    has_cr = np.zeros(len(nl), dtype=bool)
-    nonempty = ends > starts
-    has_cr[nonempty] = arr[ends[nonempty] - 1] == 13
-    ends[has_cr] -= 1
+        np.add(nl[:-1], 1, out=starts[1:])
+    ends = nl
     line_no = np.arange(first_line, first_line + len(nl), dtype=np.int64)
+    if b"\r" in buf:
+        has_cr = np.zeros(len(nl), dtype=bool)
+        nonempty = ends > starts
+        has_cr[nonempty] = arr[ends[nonempty] - 1] == 13
+        ends[has_cr] -= 1
+    else:  # no carriage return anywhere: nothing to look up per line
+        has_cr = np.zeros(0, dtype=bool)
     keep = ends > starts
     if keep.all() and not has_cr.any():
         return LineBlock(buf, line_no, starts, ends), len(nl)
@@ -317,7 +320,7 @@ def iter_line_blocks(
                 block = block.subset(np.flatnonzero(~too_long))
             if skip_lines:
                 overlong = [o for o in overlong if o[0] > skip_lines]
-                if len(block):
+                if len(block) and block.line_no[0] <= skip_lines:
                     keep = block.line_no > skip_lines
                     if not keep.all():
                         block = block.subset(np.flatnonzero(keep))
