@@ -147,8 +147,10 @@ PARQUET_OPTIONS = {"compression": "lz4"}
 READINGS_PARQUET_OPTIONS = {
     **PARQUET_OPTIONS,
     # dictionary pages only for the constant string columns, statistics only where queries filter
+    # (system and time; ``source_file`` and ``ingest_id`` are only grouped and joined on, and the
+    # statistics of a dictionary column cost a hash of every row)
     "use_dictionary": ["system_id", "source_format", "source_file", "ingest_id"],
-    "write_statistics": ["system_id", "ts", "source_file", "ingest_id"],
+    "write_statistics": ["system_id", "ts"],
     # stamps and line numbers step evenly: delta encoding writes faster and is 4x smaller
     "column_encoding": {"ts": "DELTA_BINARY_PACKED", "source_row": "DELTA_BINARY_PACKED"},
 }
