@@ -191,6 +191,10 @@ def _mixed_wide(path, n_lines=20_000):
     lines[2000] += ",7"  # one field too many
     lines[2500] = "2024-05-01T06:56:40Z," + lines[2500].split(",", 1)[1]  # stamp with offset
     lines[2700] = lines[2700].rsplit(",", 1)[0] + ",inf"  # not finite
+    stamp, a, b = lines[12000].split(",")
+    lines[12000] = f'{stamp},"{a}",{b}'  # a quoted value (per-cell path)
+    lines[15000] += ",7"  # wrong field counts in otherwise clean blocks (typed path)
+    lines[17000] = lines[17000].split(",")[0]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -223,6 +227,14 @@ def test_typed_blocks_read_as_the_per_cell_path(tmp_path, monkeypatch):
     assert reasons[("2b", 1501)] == "field '2b': empty or missing"
     assert reasons[("1a", 2001)] == "malformed line: expected 3 fields, found 4"
     assert "not a finite number" in reasons[("2b", 2701)]
+    assert reasons[("1a", 15001)] == reasons[("2b", 15001)] == reasons[("1a", 2001)]
+    assert reasons[("1a", 17001)] == "malformed line: expected 3 fields, found 1"
+    assert len(fast_rej) == 3 + 3 * 2  # three bad cells, three malformed lines of two cells
+    quoted = path.read_text().splitlines()[12000].split(",")[1]
+    assert quoted.startswith('"')
+    assert fast.set_index(["system_id", "source_row"]).loc[("1a", 12001), "p_w"] == float(
+        quoted.strip('"')
+    )
     # the stamp with an offset is read as the instant it names (06:56:40 UTC)
     one = fast.set_index(["system_id", "source_row"])
     assert one.loc[("1a", 2501), "ts"] == utc("2024-05-01 06:56:40")
