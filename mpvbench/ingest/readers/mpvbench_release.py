@@ -16,8 +16,12 @@ Accounting (one row = one cell = one line x one system column):
   is bad, or matches no accepted power cell, is a reject. So for both files
   ``accepted = rows_read - len(rejects)``.
 
-Both files are loaded whole (the release's files are a few MB). Chunks of at most ``ctx.chunk_rows`` cells are yielded: first the rejects in
-file order, then the readings system by system (one system per chunk, lines in file order).
+A ``p_watt`` file without a sibling, in a zone of fixed offset, is streamed in blocks of
+``ctx.chunk_rows`` lines; otherwise both files are loaded whole (the release's files are a few
+MB). Chunks of at most ``ctx.chunk_rows`` cells are yielded: first the rejects in file order, then
+the readings system by system (one system per chunk, lines in file order). A block whose stamps
+are all naive ISO-8601 and whose cells are all finite numbers is converted by the CSV parser
+straight to datetime64/float64 (:func:`_typed_block`); any other block is read cell by cell.
 """
 
 from __future__ import annotations
