@@ -10,7 +10,10 @@ so that flagged readings are gaps. Then, for one system (``--system``, default `
 2. ``--blocks`` blocks of three consecutive such days (seeded choice, blocks at least five days
    apart) are hidden, and filled
    - by mpvbench **with** the same-site systems available (potential x their clear-sky index),
-   - by mpvbench **without** them (potential x the system's own index around the gap),
+   - by mpvbench **without** them, the systems at other sites within ``NEIGHBOUR_MAX_KM``
+     available (potential x a neighbour's index where it reproduced the system better than its
+     own measurements around the gap do, else x the system's own index),
+   - by mpvbench from the system's **own measurements only** (no other system at all),
    - by **linear interpolation** of the power across the hidden time (pandas ``interpolate``),
    - by **zero filling**;
    - and, for context, by **persistence**: the same time of day on the nearest visible days
@@ -176,17 +179,24 @@ def main() -> None:
     target = intervals[args.system]
     site = systems.set_index("system_id").loc[args.system, "site"]
     siblings = [s for s in systems.loc[systems["site"] == site, "system_id"] if s != args.system]
+    elsewhere = [s for s in systems.loc[systems["site"] != site, "system_id"]]
     good = _fully_measured_days(target, systems)
     hidden_days = _choose_blocks(good, args.blocks, np.random.default_rng(args.seed))
     print(
-        f"system {args.system} (site {site}, same-site systems: {', '.join(siblings) or 'none'}): "
+        f"system {args.system} (site {site}, same-site systems: {', '.join(siblings) or 'none'}; "
+        f"at other sites: {', '.join(elsewhere) or 'none'}): "
         f"{len(good)} fully measured days; hidden: {len(hidden_days)} days in blocks of "
         f"{BLOCK_DAYS}: {', '.join(hidden_days)}"
     )
     hidden, mask = _hide(target, hidden_days)
     truth = _daily(target.e_wh, target.starts_ns, mask)
     rows = []
-    for name, others in (("mpvbench, same-site", siblings), ("mpvbench, no same-site", [])):
+    methods = (
+        ("mpvbench, same-site", siblings),
+        ("mpvbench, no same-site", elsewhere),
+        ("mpvbench, own only", []),
+    )
+    for name, others in methods:
         prof = fill_systems([hidden, *(intervals[s] for s in others)], systems, resolution_s=RES_S)
         prof = prof[prof["system_id"] == args.system]
         rows.append(_score(name, _daily(prof["e_wh"].to_numpy(), target.starts_ns, mask), truth))
@@ -208,7 +218,7 @@ def main() -> None:
         hidden_w, mask_w = _hide(target, week)
         truth_w = _daily(target.e_wh, target.starts_ns, mask_w)
         out = []
-        for name, others in (("mpvbench, same-site", siblings), ("mpvbench, no same-site", [])):
+        for name, others in methods:
             prof = fill_systems(
                 [hidden_w, *(intervals[s] for s in others)], systems, resolution_s=RES_S
             )
@@ -220,7 +230,8 @@ def main() -> None:
         print(pd.DataFrame(out).to_string(index=False, float_format=lambda x: f"{x:.1f}"))
     print(
         "\naims: MAPE <= 15 % with a same-site system, <= 35 % without, better than both "
-        "baselines; a gap longer than 3 days without a same-site system stays missing"
+        "baselines; a gap longer than 3 days without a same-site system stays missing "
+        "(neighbours at other sites included)"
     )
 
 

@@ -16,7 +16,9 @@ Every interval of every system gets a ``source``:
 - ``modelled``: clear-sky potential from the system's metadata (pvlib: Ineichen with Linke
   turbidity, Hay-Davies transposition, Faiman cell temperature, PVWatts DC and inverter,
   clipping at the rating) times a clear-sky index from a same-site system measured at the time,
-  else from the system's own measurements around the gap (up to 3 days); nights are 0 W;
+  else (up to 3 days) from a system at another site within 50 km where it reproduces this one
+  better than its own measurements do, else from the system's own measurements around the gap;
+  nights are 0 W;
 - ``missing``: nothing could be said (a gap longer than 3 days with no same-site system, or a
   period flagged ``not_commissioned``/``decommissioned``).
 

@@ -16,7 +16,7 @@ import pyarrow as pa
 
 from mpvbench import __version__, _schema
 from mpvbench.errors import ConfigError, StoreError
-from mpvbench.profiles._fill import MEASURED, MISSING, Sibling, fill_gaps
+from mpvbench.profiles._fill import MEASURED, MISSING, NEIGHBOUR_MAX_KM, Sibling, fill_gaps
 from mpvbench.profiles._potential import PotentialSystem, potential_ac_w
 from mpvbench.profiles._resample import (
     COUNTER_MAX_W,
@@ -249,6 +249,36 @@ class _Prepared:
     ac_power_w: float
     site: str | None
     notes: list[str]
+    latitude_deg: float | None = None
+    longitude_deg: float | None = None
+
+
+def _distance_km(a: _Prepared, b: _Prepared) -> float:
+    """Great-circle distance between two systems [km] (inf without coordinates)."""
+    if None in (a.latitude_deg, a.longitude_deg, b.latitude_deg, b.longitude_deg):
+        return float("inf")
+    lat1, lon1, lat2, lon2 = np.radians(
+        [a.latitude_deg, a.longitude_deg, b.latitude_deg, b.longitude_deg]
+    )
+    h = (
+        np.sin((lat2 - lat1) / 2) ** 2
+        + np.cos(lat1) * np.cos(lat2) * np.sin((lon2 - lon1) / 2) ** 2
+    )
+    return float(2 * 6371.0 * np.arcsin(np.sqrt(h)))
+
+
+def _on_intervals(other: _Prepared, starts_ns: np.ndarray, res_s: float) -> Sibling:
+    """Another system's measured power and potential on this system's intervals."""
+    oiv = other.intervals
+    full = oiv.covered_s >= res_s - 1e-6
+    p_other = pd.Series(np.where(full, oiv.e_wh / (res_s / 3600.0), np.nan), index=oiv.starts_ns)
+    pot_other = pd.Series(other.potential_w, index=oiv.starts_ns)
+    return Sibling(
+        oiv.system_id,
+        p_other.reindex(starts_ns).to_numpy(),
+        pot_other.reindex(starts_ns).fillna(0.0).to_numpy(),
+        other.ac_power_w,
+    )
 
 
 def _system_rows(systems: pd.DataFrame) -> dict[str, dict[str, Any]]:
@@ -309,7 +339,15 @@ def fill_systems(
         ac = ps.ac_power_w if ps is not None else _counter_max_w(row) / COUNTER_RATING_FACTOR
         site = row.get("site")
         site = None if site is None or (isinstance(site, float) and np.isnan(site)) else str(site)
-        prepared[iv.system_id] = _Prepared(iv, pot, float(ac), site, sys_notes)
+        prepared[iv.system_id] = _Prepared(
+            iv,
+            pot,
+            float(ac),
+            site,
+            sys_notes,
+            ps.latitude_deg if ps is not None else None,
+            ps.longitude_deg if ps is not None else None,
+        )
         for note in sys_notes:
             notes.append(f"{iv.system_id}: {note}")
             log.warning("profiles %s: %s", iv.system_id, note)
@@ -321,26 +359,16 @@ def fill_systems(
         iv = prep.intervals
         if progress is not None:
             progress(sid)
-        siblings = []
-        if fill == "pvlib" and prep.site is not None and prep.potential_w is not None:
+        siblings, neighbours = [], []
+        if fill == "pvlib" and prep.potential_w is not None:
             for other_id in sorted(prepared):
                 other = prepared[other_id]
-                if other_id == sid or other.site != prep.site or other.potential_w is None:
+                if other_id == sid or other.potential_w is None:
                     continue
-                oiv = other.intervals
-                full = oiv.covered_s >= res_s - 1e-6
-                p_other = pd.Series(
-                    np.where(full, oiv.e_wh / (res_s / 3600.0), np.nan), index=oiv.starts_ns
-                )
-                pot_other = pd.Series(other.potential_w, index=oiv.starts_ns)
-                siblings.append(
-                    Sibling(
-                        other_id,
-                        p_other.reindex(iv.starts_ns).to_numpy(),
-                        pot_other.reindex(iv.starts_ns).fillna(0.0).to_numpy(),
-                        other.ac_power_w,
-                    )
-                )
+                if prep.site is not None and other.site == prep.site:
+                    siblings.append(_on_intervals(other, iv.starts_ns, res_s))
+                elif _distance_km(prep, other) <= NEIGHBOUR_MAX_KM:
+                    neighbours.append(_on_intervals(other, iv.starts_ns, res_s))
         starts = pd.DatetimeIndex(iv.starts_ns, tz="UTC")
         result = fill_gaps(
             iv.e_wh,
@@ -351,6 +379,7 @@ def fill_systems(
             ac_power_w=prep.ac_power_w,
             excluded=iv.excluded,
             siblings=siblings,
+            neighbours=neighbours,
             fill=fill == "pvlib",
         )
         reason = np.where(result.source == MEASURED, None, iv.reason).astype(object)

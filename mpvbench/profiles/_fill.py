@@ -15,7 +15,14 @@ readings, readings too far apart, or flagged readings) is filled, in this order:
    inside a long outage — shrunk towards the all-day ratio); among several siblings the one that reproduced this system best over the calibration
    window is used first (``modelled``). Whole days and weeks are filled this way. Twilight
    intervals of such a day, where the sibling's index is unstable, take the day's mean index.
-4. **The system's own measurements around the gap**: ``potential x K(hour)``, with ``K`` the
+4. **Neighbours** (systems at another site within ``NEIGHBOUR_MAX_KM``, measured at the time):
+   for runs without a sibling of at most ``MAX_SELF_FILL_S``, the same fill as step 3 from the
+   neighbour that reproduced this system best over the calibration window, provided its
+   calibrated index reproduced the window's daily energies better than step 5 reproduces
+   them, each window day predicted from the others (:func:`_self_day_error`): cloud fields
+   differ between sites, and a system shaded in winter follows a distant one only on overcast
+   days. The run's intervals the neighbour cannot fill (twilight) go to step 5 (``modelled``).
+5. **The system's own measurements around the gap**: ``potential x K(hour)``, with ``K`` the
    ratio of measured to potential energy per hour of the day over the measured intervals
    within ``SELF_WINDOW_DAYS`` of the gap, days weighted by ``exp(-distance / SELF_DECAY_DAYS)``
    and scaled to the weighted median day (:func:`_self_ratio`) (``modelled``) — for runs without a sibling of at most
@@ -44,6 +51,7 @@ __all__ = [
     "CALIBRATION_DAYS",
     "SELF_WINDOW_DAYS",
     "K_POTENTIAL_MIN",
+    "NEIGHBOUR_MAX_KM",
     "Sibling",
     "FillResult",
     "fill_gaps",
@@ -53,6 +61,8 @@ __all__ = [
 SHORT_GAP_S = 3600.0
 #: longest run without a same-site system filled from the system's own measurements [s]
 MAX_SELF_FILL_S = 3 * 86400.0
+#: farthest system at another site whose clear-sky index may fill a gap [km]
+NEIGHBOUR_MAX_KM = 50.0
 #: half-width of the window over which a system is calibrated against a sibling [days]
 CALIBRATION_DAYS = 14
 #: the same when the system measured nothing within CALIBRATION_DAYS (a long outage) [days]
@@ -80,7 +90,7 @@ MEASURED, INTERPOLATED, MODELLED, MISSING = "measured", "interpolated", "modelle
 
 @dataclass
 class Sibling:
-    """A system at the same site, on the same intervals.
+    """Another system (same site, or a neighbour), on the same intervals.
 
     Attributes
     ----------
@@ -117,7 +127,7 @@ class FillResult:
     source : array of str
         measured | interpolated | modelled | missing.
     sibling : array of str
-        The same-site system whose index filled the interval ("" otherwise).
+        The system (same site or neighbour) whose index filled the interval ("" otherwise).
     """
 
     p_w: np.ndarray
@@ -178,6 +188,41 @@ def _hour_ratio(
     return (num_h + w * overall) / (den_h + w)
 
 
+def _self_day_error(
+    p_full: np.ndarray, pot: np.ndarray, stable: np.ndarray, day: np.ndarray
+) -> float:
+    """Daily-energy error of step 5 over a window, each day predicted from the other days.
+
+    The prediction of a day's ratio of measured to potential energy is the weighted median of
+    the other days' ratios, weights ``exp(-distance / SELF_DECAY_DAYS)`` as in step 5; the
+    error is sum |predicted - measured| / sum measured energy over the days (inf with fewer
+    than two days), the same measure as a neighbour's ``day_error``.
+    """
+    use = np.isfinite(p_full) & stable
+    if not use.any():
+        return float("inf")
+    d = day[use] - day[use].min()
+    num = np.bincount(d, weights=p_full[use])
+    den = np.bincount(d, weights=pot[use])
+    days = np.flatnonzero(den > 0)
+    if len(days) < 2:
+        return float("inf")
+    ratio = num[days] / den[days]
+    basis = ratio >= MIN_DAY_RATIO  # as step 5: days with next to no output do not predict
+    err = 0.0
+    for i, dd in enumerate(days):
+        others = basis.copy()
+        others[i] = False
+        if not others.any():
+            return float("inf")
+        r, w = ratio[others], np.exp(-np.abs(days[others] - dd) / SELF_DECAY_DAYS)
+        order = np.argsort(r, kind="stable")
+        cum = np.cumsum(w[order])
+        pred = r[order][min(np.searchsorted(cum, 0.5 * cum[-1]), len(order) - 1)]
+        err += abs(pred - ratio[i]) * den[dd]
+    return float(err / max(num[days].sum(), 1e-9))
+
+
 def _self_ratio(
     num: np.ndarray,
     den: np.ndarray,
@@ -186,7 +231,7 @@ def _self_ratio(
     use: np.ndarray,
     weight: np.ndarray,
 ) -> np.ndarray | None:
-    """Per-hour ratio for a fill from the system's own measurements (step 4).
+    """Per-hour ratio for a fill from the system's own measurements (step 5).
 
     The shape over the day is the weighted per-hour ratio of sums (:func:`_hour_ratio`); its
     level is the weighted median of the daily ratios rather than their mean: daily yields are
@@ -221,6 +266,7 @@ def fill_gaps(
     ac_power_w: float,
     excluded: np.ndarray | None = None,
     siblings: list[Sibling] | None = None,
+    neighbours: list[Sibling] | None = None,
     fill: bool = True,
 ) -> FillResult:
     """Fill the gaps of one system (module docstring).
@@ -241,6 +287,8 @@ def fill_gaps(
         Intervals never filled (not commissioned, decommissioned).
     siblings : list of Sibling, optional
         Systems at the same site on the same intervals.
+    neighbours : list of Sibling, optional
+        Systems at other sites within ``NEIGHBOUR_MAX_KM`` on the same intervals.
     fill : bool
         False: no filling at all (every interval not fully measured is missing).
     """
@@ -311,8 +359,9 @@ def fill_gaps(
                 # twilight intervals of a day filled from a sibling (whose index is unstable
                 # there) take that day's mean index of the sibling fill
                 _fill_twilight(long_need & np.isnan(fp), fp, source, sib_used, pot, day)
-            # 4. the system's own measurements
+            # 4. neighbours, 5. the system's own measurements
             todo = long_need & np.isnan(fp)
+            nb_ks = [s.k() for s in neighbours] if neighbours else []
             max_self = int(MAX_SELF_FILL_S // resolution_s)
             # a run without sibling is bounded by measured (or sibling-filled) daylight
             # intervals; nights neither bound nor break it, but count in its length
@@ -322,6 +371,14 @@ def fill_gaps(
                 a, b = int(idx[0]), int(idx[-1]) + 1
                 if b - a > max_self:
                     continue
+                if neighbours:
+                    _fill_from_neighbours(
+                        idx, fp, source, sib_used, p_full, pot, stable, hour, day,
+                        neighbours, nb_ks, per_day,
+                    )  # fmt: skip
+                    idx = idx[np.isnan(fp[idx])]
+                    if len(idx) == 0:
+                        continue
                 lo, hi = (
                     max(0, a - SELF_WINDOW_DAYS * per_day),
                     min(n, b + SELF_WINDOW_DAYS * per_day),
@@ -378,7 +435,11 @@ def _fill_twilight(
 
 
 def _rank_siblings(win, siblings, ks, p_full, pot, stable, hour, day) -> list[tuple]:
-    """Siblings calibrated over the window ``win``, best first: (error, id, sibling, k, ratio)."""
+    """Siblings calibrated over the window ``win``, best first.
+
+    Returns (error, id, sibling, k, ratio, day_error): ``error`` over the window's intervals,
+    ``day_error`` over its daily energies (both sum |predicted - measured| / sum measured).
+    """
     ranked = []
     for s, k in zip(siblings, ks):
         est = k[win] * pot[win]
@@ -389,8 +450,13 @@ def _rank_siblings(win, siblings, ks, p_full, pot, stable, hour, day) -> list[tu
         if ratio is None:
             continue
         pred = ratio[hour[win][use]] * est[use]
-        err = np.abs(pred - p_full[win][use]).sum() / max(np.abs(p_full[win][use]).sum(), 1e-9)
-        ranked.append((err, s.system_id, s, k, ratio))
+        meas = p_full[win][use]
+        err = np.abs(pred - meas).sum() / max(np.abs(meas).sum(), 1e-9)
+        d = day[win][use]
+        d_pred = np.bincount(d - d.min(), weights=pred)
+        d_meas = np.bincount(d - d.min(), weights=meas)
+        day_err = np.abs(d_pred - d_meas).sum() / max(d_meas.sum(), 1e-9)
+        ranked.append((err, s.system_id, s, k, ratio, day_err))
     ranked.sort(key=lambda r: (r[0], r[1]))
     return ranked
 
@@ -419,7 +485,7 @@ def _fill_from_siblings(
             if ranked:
                 break
         idx = np.arange(a, b)
-        for _err, sid, _s, k, ratio in ranked:
+        for _err, sid, _s, k, ratio, _day_err in ranked:
             free = idx[np.isnan(fp[idx])]
             if len(free) == 0:
                 break
@@ -429,3 +495,50 @@ def _fill_from_siblings(
             fp[take] = ratio[hour[take]] * kk[ok] * pot[take]
             source[take] = MODELLED
             sib_used[take] = sid
+
+
+def _fill_from_neighbours(
+    idx: np.ndarray,
+    fp: np.ndarray,
+    source: np.ndarray,
+    sib_used: np.ndarray,
+    p_full: np.ndarray,
+    pot: np.ndarray,
+    stable: np.ndarray,
+    hour: np.ndarray,
+    day: np.ndarray,
+    neighbours: list[Sibling],
+    ks: list[np.ndarray],
+    per_day: int,
+) -> None:
+    """Step 4 of the module docstring, in place, for the daylight intervals ``idx`` of one run.
+
+    Neighbours are tried best-calibrated first; one fills only if its calibrated index
+    reproduced the window's daily energies better than the system's own measurements do
+    (:func:`_self_day_error`, the same error measure).
+    """
+    n = len(fp)
+    a, b = int(idx[0]), int(idx[-1]) + 1
+    ranked = []
+    for half_days in (CALIBRATION_DAYS, CALIBRATION_WIDE_DAYS):
+        lo, hi = max(0, a - half_days * per_day), min(n, b + half_days * per_day)
+        ranked = _rank_siblings(np.arange(lo, hi), neighbours, ks, p_full, pot, stable, hour, day)
+        if ranked:
+            break
+    if not ranked:
+        return
+    lo, hi = max(0, a - CALIBRATION_DAYS * per_day), min(n, b + CALIBRATION_DAYS * per_day)
+    win = np.arange(lo, hi)
+    own_err = _self_day_error(p_full[win], pot[win], stable[win], day[win])
+    for _err, sid, _s, k, ratio, day_err in ranked:
+        if not day_err < own_err:
+            continue
+        free = idx[np.isnan(fp[idx])]
+        if len(free) == 0:
+            break
+        kk = k[free]
+        ok = np.isfinite(kk)
+        take = free[ok]
+        fp[take] = ratio[hour[take]] * kk[ok] * pot[take]
+        source[take] = MODELLED
+        sib_used[take] = sid

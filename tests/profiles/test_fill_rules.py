@@ -99,3 +99,72 @@ def test_fill_none_marks_every_gap_missing():
     res = _fill(e, c, fill=False)
     assert (res.source[a : a + 4] == "missing").all()
     assert (res.source[:a] == "measured").all()
+
+
+def _daily_weather(seed: int) -> np.ndarray:
+    """A clear-sky index per day, 0.2-0.9, the same all day [-]."""
+    k_day = np.random.default_rng(seed).uniform(0.2, 0.9, len(STARTS) // PER_DAY)
+    return np.repeat(k_day, PER_DAY)
+
+
+def _neighbour(k: np.ndarray) -> Sibling:
+    """A system at another site (other plane and rating) with index ``0.5 k``."""
+    other = PotentialSystem(49.01, 8.40, 45.0, 135.0, 800.0, 600.0)
+    pot_other = potential_ac_w(other, STARTS, RES)
+    return Sibling("elsewhere", 0.5 * k * pot_other, pot_other, 600.0)
+
+
+def test_a_neighbour_under_the_same_weather_fills_a_gap_of_two_days():
+    # both systems see the same day-to-day weather: the neighbour's index, calibrated (factor
+    # 2), gives the truth back exactly where it is stable; the own measurements around the gap
+    # cannot know the hidden days' weather
+    k = _daily_weather(1)
+    truth = k * POT
+    a, b = 20 * PER_DAY, 22 * PER_DAY
+    e, c = _hide(truth * RES / 3600.0, np.full(len(POT), RES), a, b)
+    res = _fill(e, c, neighbours=[_neighbour(k)])
+    own = _fill(e, c)
+    used = res.sibling[a:b] == "elsewhere"
+    stable = POT[a:b] >= 0.03 * 800.0
+    assert used[stable].all()
+    np.testing.assert_allclose(res.p_w[a:b][used], truth[a:b][used], rtol=1e-9)
+    # twilight (the neighbour's index unstable) comes from the own index: a few Wh per day
+    e_true = truth[a:b].sum() * RES / 3600.0
+    assert abs(res.e_wh[a:b].sum() - e_true) < 0.01 * e_true
+    assert abs(own.e_wh[a:b].sum() - e_true) > 0.05 * e_true  # the test can tell them apart
+
+
+def test_a_neighbour_is_not_used_where_the_own_measurements_predict_better():
+    # this system's index is constant (its own measurements predict every day exactly); the
+    # neighbour's weather varies: it must not replace the own-index fill
+    a, b = 20 * PER_DAY, 22 * PER_DAY
+    e, c = _hide(*_measured(), a, b)
+    res = _fill(e, c, neighbours=[_neighbour(_daily_weather(2))])
+    assert (res.sibling == "").all()
+    np.testing.assert_allclose(res.p_w[a:b], K_TRUE * POT[a:b], rtol=1e-9, atol=1e-12)
+
+
+def test_a_neighbour_does_not_lengthen_the_longest_fill():
+    k = _daily_weather(3)
+    a = 20 * PER_DAY
+    b = a + int(MAX_SELF_FILL_S // RES) + 2 * PER_DAY  # five days
+    e, c = _hide(k * POT * RES / 3600.0, np.full(len(POT), RES), a, b)
+    res = _fill(e, c, neighbours=[_neighbour(k)])
+    day = POT[a:b] > 0
+    assert (res.source[a:b][day] == "missing").all()
+
+
+def test_distance_between_karlsruhe_and_pforzheim():
+    from mpvbench.profiles._build import _distance_km, _Prepared
+
+    def at(lat, lon):
+        return _Prepared(None, None, 600.0, None, [], lat, lon)
+
+    # reference: spherical law of cosines on the same sphere (R = 6371 km)
+    lat1, lon1, lat2, lon2 = np.radians([48.89, 8.70, 49.01, 8.40])
+    ref = 6371.0 * np.arccos(
+        np.sin(lat1) * np.sin(lat2) + np.cos(lat1) * np.cos(lat2) * np.cos(lon2 - lon1)
+    )
+    assert _distance_km(at(48.89, 8.70), at(49.01, 8.40)) == pytest.approx(ref, rel=1e-9)
+    assert 20.0 < ref < 30.0
+    assert _distance_km(at(48.89, 8.70), at(None, None)) == float("inf")
