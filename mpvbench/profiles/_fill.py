@@ -461,6 +461,34 @@ def _rank_siblings(win, siblings, ks, p_full, pot, stable, hour, day) -> list[tu
     return ranked
 
 
+def _ranked_around(a, b, others, ks, p_full, pot, stable, hour, day, per_day) -> list[tuple]:
+    """:func:`_rank_siblings` over ``CALIBRATION_DAYS`` around the run ``[a, b)``, or over
+    ``CALIBRATION_WIDE_DAYS`` where nothing could be calibrated in the narrow window."""
+    n = len(p_full)
+    ranked = []
+    for half_days in (CALIBRATION_DAYS, CALIBRATION_WIDE_DAYS):
+        lo, hi = max(0, a - half_days * per_day), min(n, b + half_days * per_day)
+        ranked = _rank_siblings(np.arange(lo, hi), others, ks, p_full, pot, stable, hour, day)
+        if ranked:
+            break
+    return ranked
+
+
+def _fill_from_ranked(idx, ranked, fp, source, sib_used, pot, hour) -> None:
+    """Fill the still empty intervals of ``idx`` in place, from each ranked system in turn:
+    ``ratio(hour) x k x potential`` where its index ``k`` is stable."""
+    for _err, sid, _s, k, ratio, _day_err in ranked:
+        free = idx[np.isnan(fp[idx])]
+        if len(free) == 0:
+            break
+        kk = k[free]
+        ok = np.isfinite(kk)
+        take = free[ok]
+        fp[take] = ratio[hour[take]] * kk[ok] * pot[take]
+        source[take] = MODELLED
+        sib_used[take] = sid
+
+
 def _fill_from_siblings(
     todo: np.ndarray,
     fp: np.ndarray,
@@ -475,26 +503,10 @@ def _fill_from_siblings(
     per_day: int,
 ) -> None:
     """Step 3 of the module docstring, in place, one run of ``todo`` at a time."""
-    n = len(todo)
     ks = [s.k() for s in siblings]
     for a, b in _runs(todo):
-        ranked = []
-        for half_days in (CALIBRATION_DAYS, CALIBRATION_WIDE_DAYS):
-            lo, hi = max(0, a - half_days * per_day), min(n, b + half_days * per_day)
-            ranked = _rank_siblings(np.arange(lo, hi), siblings, ks, p_full, pot, stable, hour, day)
-            if ranked:
-                break
-        idx = np.arange(a, b)
-        for _err, sid, _s, k, ratio, _day_err in ranked:
-            free = idx[np.isnan(fp[idx])]
-            if len(free) == 0:
-                break
-            kk = k[free]
-            ok = np.isfinite(kk)
-            take = free[ok]
-            fp[take] = ratio[hour[take]] * kk[ok] * pot[take]
-            source[take] = MODELLED
-            sib_used[take] = sid
+        ranked = _ranked_around(a, b, siblings, ks, p_full, pot, stable, hour, day, per_day)
+        _fill_from_ranked(np.arange(a, b), ranked, fp, source, sib_used, pot, hour)
 
 
 def _fill_from_neighbours(
@@ -517,28 +529,12 @@ def _fill_from_neighbours(
     reproduced the window's daily energies better than the system's own measurements do
     (:func:`_self_day_error`, the same error measure).
     """
-    n = len(fp)
     a, b = int(idx[0]), int(idx[-1]) + 1
-    ranked = []
-    for half_days in (CALIBRATION_DAYS, CALIBRATION_WIDE_DAYS):
-        lo, hi = max(0, a - half_days * per_day), min(n, b + half_days * per_day)
-        ranked = _rank_siblings(np.arange(lo, hi), neighbours, ks, p_full, pot, stable, hour, day)
-        if ranked:
-            break
+    ranked = _ranked_around(a, b, neighbours, ks, p_full, pot, stable, hour, day, per_day)
     if not ranked:
         return
-    lo, hi = max(0, a - CALIBRATION_DAYS * per_day), min(n, b + CALIBRATION_DAYS * per_day)
+    lo, hi = max(0, a - CALIBRATION_DAYS * per_day), min(len(fp), b + CALIBRATION_DAYS * per_day)
     win = np.arange(lo, hi)
     own_err = _self_day_error(p_full[win], pot[win], stable[win], day[win])
-    for _err, sid, _s, k, ratio, day_err in ranked:
-        if not day_err < own_err:
-            continue
-        free = idx[np.isnan(fp[idx])]
-        if len(free) == 0:
-            break
-        kk = k[free]
-        ok = np.isfinite(kk)
-        take = free[ok]
-        fp[take] = ratio[hour[take]] * kk[ok] * pot[take]
-        source[take] = MODELLED
-        sib_used[take] = sid
+    better = [r for r in ranked if r[5] < own_err]
+    _fill_from_ranked(idx, better, fp, source, sib_used, pot, hour)
