@@ -676,7 +676,9 @@ class _KeyIndex:
         self.runs: list[tuple[int, np.ndarray, np.ndarray]] = []  # (owner, ts, hash)
 
     def add(self, owner: int, ts: np.ndarray, vh: np.ndarray) -> None:
-        if len(ts):
+        if len(ts) and (ts[1:] >= ts[:-1]).all():  # already in time order (the common case)
+            self.runs.append((owner, ts, vh))
+        elif len(ts):
             order = np.argsort(ts, kind="stable")
             self.runs.append((owner, ts[order], vh[order]))
 
