@@ -151,8 +151,16 @@ READINGS_PARQUET_OPTIONS = {
     # statistics of a dictionary column cost a hash of every row)
     "use_dictionary": ["system_id", "source_format", "source_file", "ingest_id"],
     "write_statistics": ["system_id", "ts"],
-    # stamps and line numbers step evenly: delta encoding writes faster and is 4x smaller
-    "column_encoding": {"ts": "DELTA_BINARY_PACKED", "source_row": "DELTA_BINARY_PACKED"},
+    # stamps and line numbers step evenly: delta encoding writes faster and is 4x smaller;
+    # power and energy split into byte streams compress faster and smaller (p_w of 10-s logs:
+    # 30 % less encoding time, 10 % smaller; temperatures, with few distinct values, do better
+    # plain); the values read back are the same
+    "column_encoding": {
+        "ts": "DELTA_BINARY_PACKED",
+        "source_row": "DELTA_BINARY_PACKED",
+        "p_w": "BYTE_STREAM_SPLIT",
+        "e_wh": "BYTE_STREAM_SPLIT",
+    },
 }
 #: The readings schema as written: constant string columns dictionary-encoded (no copies).
 _WRITE_SCHEMA = pa.schema(
