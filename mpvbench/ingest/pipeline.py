@@ -326,9 +326,10 @@ def _value_hash(cols) -> np.ndarray:
     return out
 
 
-#: Rows per slice of the value fingerprint (a few arrays of this many 8-byte values fit in the
-#: processor's second-level cache).
-_HASH_SLICE = 1 << 15
+#: Rows per slice of the value fingerprint: a few arrays of this many 8-byte values stay in the
+#: processor's cache, and a chunk takes few enough numpy calls that a reader thread running
+#: beside it rarely makes it wait for the interpreter lock.
+_HASH_SLICE = 1 << 17
 
 
 def _constant(x: np.ndarray) -> float | None:
