@@ -13,6 +13,8 @@ the previous run's flags.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import gc
 import json
 import logging
@@ -222,6 +224,7 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
                     errors.append(_from_failure(fail, rel, offset))
                 offset += batch.num_rows
             info["rows"] += offset
+            pa.default_memory_pool().release_unused()  # the pool keeps freed batches otherwise
     return errors, tables
 
 
@@ -428,6 +431,28 @@ def validate_system(
     return masks, details, notes
 
 
+def _release_memory() -> None:
+    """Return freed memory to the system between systems: Python's garbage, Arrow's pool, and
+    the C heap (glibc keeps freed pages of a process that allocates and frees large arrays;
+    ``malloc_trim`` hands them back, as dask.distributed does for its workers)."""
+    gc.collect()
+    pa.default_memory_pool().release_unused()
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
+
+
+def _load_libc():
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name) if name else None
+    except OSError:
+        return None
+    return libc if libc is not None and hasattr(libc, "malloc_trim") else None
+
+
+_LIBC = _load_libc()
+
+
 def _file_systems(path) -> tuple[str, str] | None:
     """(min, max) of a readings file's ``system_id`` from its row-group statistics."""
     meta = pq.ParquetFile(path).metadata
@@ -465,9 +490,12 @@ def _system_readings(store, system_id: str, ranges: dict | None = None) -> pd.Da
     if not parts:
         return pd.DataFrame(columns=_READING_COLUMNS)
     # file names stay dictionary-encoded; pandas unifies the dictionaries into one categorical
-    frame = pa.concat_tables(parts).to_pandas(self_destruct=True)
+    table = pa.concat_tables(parts)
     del parts
-    pa.default_memory_pool().release_unused()
+    # one block per column, each freed as soon as it is converted: no second copy of the table
+    frame = table.to_pandas(self_destruct=True, split_blocks=True)
+    del table
+    _release_memory()
     if not isinstance(frame["source_file"].dtype, pd.CategoricalDtype):
         frame["source_file"] = frame["source_file"].astype("category")
     t_int = pd.DatetimeIndex(frame["ts"]).asi8
@@ -563,6 +591,7 @@ def validate_store(
         row["system_id"]: C.SystemInfo.from_row(row) for row in systems.to_dict(orient="records")
     }
     buckets = _site_buckets(store) if targets else None
+    store.close()  # DuckDB keeps the aggregation's memory while its connection lives
     ratings = {sid: s.ac_power_w for sid, s in info.items()}
 
     flag_frames = []
@@ -643,8 +672,7 @@ def validate_store(
             )
         report.systems[sid] = entry
         del readings, masks
-        gc.collect()  # one system's arrays are gone before the next one's are made
-        pa.default_memory_pool().release_unused()
+        _release_memory()  # one system's arrays are gone before the next one's are made
     for table, tinfo in report.tables.items():
         errs = [e for e in report.schema_errors if e["table"] == table]
         val_rows.append(
