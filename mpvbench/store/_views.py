@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,15 +36,23 @@ def quote_ident(name: str) -> str:
     return '"' + name.replace('"', '""') + '"'
 
 
+@functools.lru_cache(maxsize=65536)
+def _file_columns(path: str, size: int, mtime_ns: int) -> frozenset[str]:
+    """Column names of one Parquet file; cached by path, size and modification time (committed
+    files are never rewritten in place, and a changed file has a new size or time)."""
+    import pyarrow.parquet as pq
+
+    return frozenset(pq.read_schema(path).names)
+
+
 def _columns_present(files: Sequence[str]) -> set[str] | None:
     """Columns found in any of the files (a column added in a later version of the store is
     null in files written before it); None when a file's schema cannot be read."""
-    import pyarrow.parquet as pq
-
     present: set[str] = set()
     try:
         for path in files:
-            present.update(pq.read_schema(path).names)
+            st = os.stat(path)
+            present.update(_file_columns(path, st.st_size, st.st_mtime_ns))
     except (OSError, pa.ArrowException):
         return None
     return present
