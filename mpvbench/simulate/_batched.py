@@ -175,13 +175,16 @@ def _build_structure(net) -> NetworkModel:
     if "profiles" in light:
         light["profiles"] = {}
     net = copy.deepcopy(light)
+    # numba=False: this power flow only makes pandapower build its internal model, and its
+    # numba-compiled Ybus and Newton code (not cached on disk by pandapower) would cost every new
+    # process seconds of compiling; the admittance matrices are the same either way
     pp.runpp(
         net,
         algorithm="nr",
         calculate_voltage_angles=True,
         init="dc",
         lightsim2grid=False,
-        numba=True,
+        numba=False,
         tolerance_mva=1e-8,
         max_iteration=30,
     )
@@ -640,7 +643,7 @@ def solve_steps(
         q_out,
         it_out,
     )
-    if n_steps >= _PARALLEL_MIN_STEPS:
+    if n_steps >= _PARALLEL_MIN_STEPS and numba.get_num_threads() > 1:
         _solve_parallel(*args, n_blocks)
     else:
         _solve_block(*args, 0, n_steps)

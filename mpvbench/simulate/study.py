@@ -912,7 +912,11 @@ def _local_jobs(jobs: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
     from concurrent.futures import as_completed
 
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold threads
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+    n_proc = min(workers, len(jobs))
+    threads = max(1, (os.cpu_count() or 1) // n_proc)
+    with ProcessPoolExecutor(
+        max_workers=n_proc, mp_context=ctx, initializer=_worker_init, initargs=(threads,)
+    ) as pool:
         futures = [pool.submit(_scenario_job, job) for job in jobs]
         try:
             for future in as_completed(futures):
@@ -921,6 +925,18 @@ def _local_jobs(jobs: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
             for future in futures:
                 future.cancel()
             raise
+
+
+def _worker_init(threads: int) -> None:
+    """Start a local worker: share the cores between the workers (numba threads per process).
+
+    Each worker's power-flow kernel would otherwise start one thread per core, so that ``workers``
+    processes oversubscribe the machine ``workers``-fold and lose more to contention than the
+    threads gain.
+    """
+    import numba
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
 
 
 def _dask_jobs(jobs: list[tuple], scheduler: Any) -> Iterator[dict[str, Any]]:
