@@ -345,6 +345,158 @@ def _qv_point(vm, qm, cap, v1, v2, v3, v4):
     return fc
 
 
+#: sweeps of :func:`solve_qv_model` after which the model is solved directly on the sections found
+_QV_DIRECT_ATTEMPTS = 4
+
+
+@numba.njit(cache=True, inline="always")
+def _qv_sweep(a_off, kmat, vmag, q, p, q_max, q_cap, v1, v2, v3, v4, pattern):
+    """One Gauss-Seidel sweep of :func:`solve_qv_model`; returns the largest change of q.
+
+    ``p = q / vmag`` is kept up to date; ``pattern[c]`` records the section each inverter's new q
+    lies on: 0 zero (dead band or no capability), 1 low droop, 2 high droop, 3 at +limit, 4 at
+    -limit.
+    """
+    n_c = q.shape[0]
+    change = 0.0
+    for c in range(n_c):
+        b = a_off[c]
+        for j in range(n_c):
+            if j != c:
+                b += kmat[c, j] * p[j]
+        k = kmat[c, c] / vmag[c]
+        qm = q_max[c]
+        lim = min(qm, q_cap[c])
+        section = 0
+        if lim <= 0.0:
+            new = 0.0
+        elif b < v2:  # raise the voltage: q on the low droop, q >= 0
+            new = qm * (v2 - b) / ((v2 - v1) + k * qm)
+            section = 1
+            if new > lim:
+                new = lim
+                section = 3
+        elif b > v3:  # lower the voltage: q on the high droop, q <= 0
+            new = -qm * (b - v3) / ((v4 - v3) + k * qm)
+            section = 2
+            if new < -lim:
+                new = -lim
+                section = 4
+        else:
+            new = 0.0
+        pattern[c] = section
+        d = abs(new - q[c])
+        if d > change:
+            change = d
+        q[c] = new
+        p[c] = new / vmag[c]
+    return change
+
+
+@numba.njit(cache=True)
+def _qv_direct(a_off, kmat, vmag, q, p, q_max, v1, v2, v3, v4, pattern, idx, mat, rhs):
+    """Solve the Q(V) model exactly for the inverters on a droop, the others held where they are.
+
+    On the droops the model is linear: ``q_c (v2 - v1) / q_max_c + sum_j K_cj q_j / |V_j| =
+    v2 - a_c`` (low droop; ``v4 - v3`` and ``v3`` on the high droop), a symmetric positive definite
+    system in ``p = q / |V|``. Returns False (and leaves ``q`` alone) when it is singular.
+    """
+    n_c = q.shape[0]
+    n_f = 0
+    for c in range(n_c):
+        if pattern[c] == 1 or pattern[c] == 2:
+            idx[n_f] = c
+            n_f += 1
+    if n_f == 0:
+        return False
+    for ii in range(n_f):
+        c = idx[ii]
+        if pattern[c] == 1:
+            r = v2 - a_off[c]
+            slope = v2 - v1
+        else:
+            r = v3 - a_off[c]
+            slope = v4 - v3
+        for j in range(n_c):
+            if pattern[j] != 1 and pattern[j] != 2:
+                r -= kmat[c, j] * p[j]
+        rhs[ii] = r
+        for jj in range(n_f):
+            mat[ii, jj] = kmat[c, idx[jj]]
+        mat[ii, ii] += vmag[c] * slope / q_max[c]
+    # Gaussian elimination with partial pivoting
+    for col in range(n_f):
+        piv = col
+        best = abs(mat[col, col])
+        for row in range(col + 1, n_f):
+            if abs(mat[row, col]) > best:
+                best = abs(mat[row, col])
+                piv = row
+        if not best > 0.0:
+            return False
+        if piv != col:
+            for jj in range(col, n_f):
+                tmp = mat[col, jj]
+                mat[col, jj] = mat[piv, jj]
+                mat[piv, jj] = tmp
+            tmp = rhs[col]
+            rhs[col] = rhs[piv]
+            rhs[piv] = tmp
+        inv = 1.0 / mat[col, col]
+        for row in range(col + 1, n_f):
+            fac = mat[row, col] * inv
+            if fac != 0.0:
+                for jj in range(col + 1, n_f):
+                    mat[row, jj] -= fac * mat[col, jj]
+                rhs[row] -= fac * rhs[col]
+    for ii in range(n_f - 1, -1, -1):
+        acc = rhs[ii]
+        for jj in range(ii + 1, n_f):
+            acc -= mat[ii, jj] * rhs[jj]
+        rhs[ii] = acc / mat[ii, ii]
+    for ii in range(n_f):
+        if not np.isfinite(rhs[ii]):
+            return False
+    for ii in range(n_f):
+        c = idx[ii]
+        p[c] = rhs[ii]
+        q[c] = rhs[ii] * vmag[c]
+    return True
+
+
+@numba.njit(cache=True)
+def _solve_qv_work(
+    a_off,
+    kmat,
+    vmag,
+    q,
+    q_max,
+    q_cap,
+    v1,
+    v2,
+    v3,
+    v4,
+    tol,
+    max_sweeps,
+    p,
+    pattern,
+    idx,
+    mat,
+    rhs,
+):
+    """:func:`solve_qv_model` with its work arrays given (the kernel allocates them once)."""
+    n_c = q.shape[0]
+    for c in range(n_c):
+        p[c] = q[c] / vmag[c]
+    for sweep in range(max_sweeps):
+        change = _qv_sweep(a_off, kmat, vmag, q, p, q_max, q_cap, v1, v2, v3, v4, pattern)
+        if change <= tol:
+            return sweep + 1
+        if sweep < _QV_DIRECT_ATTEMPTS:
+            _qv_direct(a_off, kmat, vmag, q, p, q_max, v1, v2, v3, v4, pattern, idx, mat, rhs)
+    return max_sweeps
+
+
 @numba.njit(cache=True)
 def solve_qv_model(a_off, kmat, vmag, q, q_max, q_cap, v1, v2, v3, v4, tol, max_sweeps):
     """Solve ``q_c = f_c(a_c + sum_j kmat[c, j] q_j / vmag[j])`` for all c, in place in ``q``.
@@ -356,38 +508,35 @@ def solve_qv_model(a_off, kmat, vmag, q, q_max, q_cap, v1, v2, v3, v4, tol, max_
     term per inverter, ``p = q / |V|``), so the solution exists for every curve, ``q_max`` and
     capability limit. It is found by exact coordinate minimisation (nonlinear Gauss-Seidel: each
     inverter solves its own piecewise-linear curve given the others), which converges for such
-    problems whatever the slopes; ``q`` on entry is the warm start. Returns the number of sweeps.
+    problems whatever the slopes; ``q`` on entry is the warm start. Gauss-Seidel converges only
+    linearly where the inverters are strongly coupled (tens of sweeps on a long feeder), so after
+    each of the first sweeps that has not converged, the model is solved directly on the sections
+    of the curves that sweep found (a linear system, exact when the sections are right), and the
+    sweeps go on from there: they confirm that solution (a sweep that changes no q by more than
+    ``tol``, the same stopping rule) or correct the sections, and after
+    :data:`_QV_DIRECT_ATTEMPTS` direct solves plain Gauss-Seidel takes over. Returns the number of
+    sweeps.
     """
     n_c = q.shape[0]
-    for sweep in range(max_sweeps):
-        change = 0.0
-        for c in range(n_c):
-            b = a_off[c]
-            for j in range(n_c):
-                if j != c:
-                    b += kmat[c, j] / vmag[j] * q[j]
-            k = kmat[c, c] / vmag[c]
-            qm = q_max[c]
-            lim = min(qm, q_cap[c])
-            if lim <= 0.0:
-                new = 0.0
-            elif b < v2:  # raise the voltage: q on the low droop, q >= 0
-                new = qm * (v2 - b) / ((v2 - v1) + k * qm)
-                if new > lim:
-                    new = lim
-            elif b > v3:  # lower the voltage: q on the high droop, q <= 0
-                new = -qm * (b - v3) / ((v4 - v3) + k * qm)
-                if new < -lim:
-                    new = -lim
-            else:
-                new = 0.0
-            d = abs(new - q[c])
-            if d > change:
-                change = d
-            q[c] = new
-        if change <= tol:
-            return sweep + 1
-    return max_sweeps
+    return _solve_qv_work(
+        a_off,
+        kmat,
+        vmag,
+        q,
+        q_max,
+        q_cap,
+        v1,
+        v2,
+        v3,
+        v4,
+        tol,
+        max_sweeps,
+        np.empty(n_c),
+        np.empty(n_c, dtype=np.int64),
+        np.empty(n_c, dtype=np.int64),
+        np.empty((n_c, n_c)),
+        np.empty(n_c),
+    )
 
 
 @numba.njit(cache=True)
@@ -434,6 +583,11 @@ def _solve_block(
     f = np.empty(n_c)
     vmag = np.empty(n_c)
     a_off = np.empty(n_c)
+    qv_p = np.empty(n_c)
+    qv_pattern = np.empty(n_c, dtype=np.int64)
+    qv_idx = np.empty(n_c, dtype=np.int64)
+    qv_mat = np.empty((n_c, n_c))
+    qv_rhs = np.empty(n_c)
     for t in range(t0, t1):
         for i in range(n_pq):
             v[i] = w[i]
@@ -492,13 +646,31 @@ def _solve_block(
                     vmag[c] = abs(v[ctrl_pos[c]])
                     vm = vmag[c] + vm_err[t, c]
                     f[c] = _qv_point(vm, q_max[t, c], q_cap[t, c], v1, v2, v3, v4)
+                for j in range(n_c):
+                    qv_p[j] = q[j] / vmag[j]
                 for c in range(n_c):
                     acc2 = vmag[c] + vm_err[t, c]
                     for j in range(n_c):
-                        acc2 -= kmat[c, j] / vmag[j] * q[j]
+                        acc2 -= kmat[c, j] * qv_p[j]
                     a_off[c] = acc2
-                solve_qv_model(
-                    a_off, kmat, vmag, q, q_max[t], q_cap[t], v1, v2, v3, v4, tol * 1e-3, 1000
+                _solve_qv_work(
+                    a_off,
+                    kmat,
+                    vmag,
+                    q,
+                    q_max[t],
+                    q_cap[t],
+                    v1,
+                    v2,
+                    v3,
+                    v4,
+                    tol * 1e-3,
+                    1000,
+                    qv_p,
+                    qv_pattern,
+                    qv_idx,
+                    qv_mat,
+                    qv_rhs,
                 )
         for i in range(n_pq):
             v_out[t, i] = v[i]
