@@ -11,9 +11,9 @@ others alone.
 
 from __future__ import annotations
 
-import functools
 import logging
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -203,13 +203,44 @@ def _grid_key(grid: str, pv_at_bes_buses: bool) -> tuple:
     return (str(path.resolve()), pv_at_bes_buses, st.st_size, st.st_mtime_ns)
 
 
-@functools.lru_cache(maxsize=_PREPARED_CACHE_SIZE)
+_prepared_cache: dict[tuple, tuple[Any, pd.Series, list]] = {}
+
+
 def _prepared_grid(key: tuple) -> tuple[Any, pd.Series, list]:
     """The grid with its PV systems at BES buses and its feeder zones, built once per grid.
 
     Every scenario of a grid starts from a :func:`copy_net` of this template (no deep copy of the
     SimBench net, no ``create_sgen`` per scenario): only MPVs, injections and parameters differ.
+    The templates are read-only.
     """
+    hit = _prepared_cache.get(key)
+    if hit is None:
+        hit = _prepare_grid(key)
+        if len(_prepared_cache) >= _PREPARED_CACHE_SIZE:
+            _prepared_cache.pop(next(iter(_prepared_cache)))
+        _prepared_cache[key] = hit
+    return hit
+
+
+def prepared_grids(configs: Iterable[ScenarioConfig]) -> dict[tuple, Any]:
+    """The grid templates the scenarios of ``configs`` start from, by cache key.
+
+    A study hands them to its worker processes (:func:`seed_prepared_grids`), so that a grid is
+    read (SimBench's CSV files take seconds to parse) once per study instead of once per worker.
+    Scenarios under the "pide" conventions build their grids their own way and are left out.
+    """
+    keys = {_grid_key(c.grid, c.pv_at_bes_buses) for c in configs if c.conventions != "pide"}
+    return {key: _prepared_grid(key) for key in sorted(keys, key=repr)[:_PREPARED_CACHE_SIZE]}
+
+
+def seed_prepared_grids(prepared: dict[tuple, Any]) -> None:
+    """Take the grid templates of :func:`prepared_grids` (built in another process) as built."""
+    for key, value in prepared.items():
+        if key not in _prepared_cache and len(_prepared_cache) < _PREPARED_CACHE_SIZE:
+            _prepared_cache[key] = value
+
+
+def _prepare_grid(key: tuple) -> tuple[Any, pd.Series, list]:
     grid, pv_at_bes_buses = key[0], key[1]
     net = load_grid(grid)
     if len(net.sgen) and (net.sgen["type"].astype(str) == MPV_TYPE).any():

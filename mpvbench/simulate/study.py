@@ -912,10 +912,13 @@ def _local_jobs(jobs: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
     from concurrent.futures import as_completed
 
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold threads
+    from mpvbench.simulate.scenario import prepared_grids
+
     n_proc = min(workers, len(jobs))
     threads = max(1, (os.cpu_count() or 1) // n_proc)
+    grids = prepared_grids(job[0] for job in jobs)  # read once here, not once per worker
     with ProcessPoolExecutor(
-        max_workers=n_proc, mp_context=ctx, initializer=_worker_init, initargs=(threads,)
+        max_workers=n_proc, mp_context=ctx, initializer=_worker_init, initargs=(threads, grids)
     ) as pool:
         futures = [pool.submit(_scenario_job, job) for job in jobs]
         try:
@@ -927,16 +930,19 @@ def _local_jobs(jobs: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
             raise
 
 
-def _worker_init(threads: int) -> None:
-    """Start a local worker: share the cores between the workers (numba threads per process).
+def _worker_init(threads: int, grids: dict) -> None:
+    """Start a local worker: its share of the cores, and the grid templates read by the parent.
 
     Each worker's power-flow kernel would otherwise start one thread per core, so that ``workers``
     processes oversubscribe the machine ``workers``-fold and lose more to contention than the
-    threads gain.
+    threads gain. ``grids`` are the templates of :func:`~mpvbench.simulate.scenario.prepared_grids`.
     """
     import numba
 
+    from mpvbench.simulate.scenario import seed_prepared_grids
+
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    seed_prepared_grids(grids)
 
 
 def _dask_jobs(jobs: list[tuple], scheduler: Any) -> Iterator[dict[str, Any]]:
