@@ -423,6 +423,9 @@ def _solve_batched(net, inj, inv, qcfg, scenario_id, tol_mva, max_iter) -> Power
     bus_ok = model.bus_ppci >= 0
     pq = model.pq
     qv_points = (qcfg.v1_pu, qcfg.v2_pu, qcfg.v3_pu, qcfg.v4_pu)
+    # the slack's row of Ybus, sparse: a dense BLAS product of a (T, n_bus) complex block with
+    # one row costs milliseconds when BLAS threads compete for the cores
+    slack_row = model.ybus[model.ref]
 
     for c0 in range(0, t_all, _CHUNK_STEPS):
         c1 = min(t_all, c0 + _CHUNK_STEPS)
@@ -489,8 +492,7 @@ def _solve_batched(net, inj, inv, qcfg, scenario_id, tol_mva, max_iter) -> Power
             trafo_loading[sl] = ld / tr.parallel.to_numpy(float) / tr.df.to_numpy(float)
             trafo_pl[sl] = (br["s_from"][:, f:t] + br["s_to"][:, f:t]).real
         # slack: computed injection minus the specified injections at the slack bus
-        row = model.ybus[model.ref]
-        s_calc = model.v_ref * np.conj(v_full @ row.toarray()[0]) * base
+        s_calc = model.v_ref * np.conj(slack_row @ v_full.T) * base
         s_eg = s_calc - s_bus[:, model.ref] * base
         eg_p[sl, eg_pos] = s_eg.real
         eg_q[sl, eg_pos] = s_eg.imag

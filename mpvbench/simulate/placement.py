@@ -17,6 +17,7 @@ Rules (paper Sec. V-B and VII-B):
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -91,22 +92,9 @@ def add_mpvs(
     DataFrame
         The MPV table (:data:`MPV_COLUMNS`; ``profile_id`` still empty).
     """
-    import pandapower as pp
-
     n = len(sites)
     buses = sites["bus"].to_numpy(dtype=np.int64)
-    if n:
-        sgens = pp.create_sgens(
-            net,
-            buses,
-            p_mw=np.full(n, w_to_mw(min(gamma1_w, gamma2_wp))),
-            q_mvar=np.zeros(n),
-            sn_mva=np.full(n, w_to_mw(gamma1_w)),
-            name=[f"MPV {k}" for k in range(n)],
-            type=MPV_TYPE,
-        )
-    else:
-        sgens = []
+    sgens = _append_mpv_sgens(net, buses, gamma1_w=gamma1_w, gamma2_wp=gamma2_wp) if n else []
     rows = [
         (int(sgen), int(bus), int(load), int(zones.loc[bus]), "", gamma2_wp, gamma1_w)
         for sgen, bus, load in zip(sgens, buses, sites["load"], strict=True)
@@ -115,6 +103,73 @@ def add_mpvs(
     return table.astype(
         {"sgen": "int64", "bus": "int64", "load": "int64", "zone": "int64", "profile_id": object}
     ).astype({"wp": float, "va_limit": float})
+
+
+#: sgen tables with MPVs appended: [(table before, table with the most MPVs made so far)]
+_MPV_TABLES: list[tuple[pd.DataFrame, pd.DataFrame]] = []
+_MPV_TABLES_SIZE = 8
+
+
+def _create_mpv_sgens(net, buses: np.ndarray, *, gamma1_w: float, gamma2_wp: float) -> np.ndarray:
+    import pandapower as pp
+
+    n = len(buses)
+    return pp.create_sgens(
+        net,
+        buses,
+        p_mw=np.full(n, w_to_mw(min(gamma1_w, gamma2_wp))),
+        q_mvar=np.zeros(n),
+        sn_mva=np.full(n, w_to_mw(gamma1_w)),
+        name=[f"MPV {k}" for k in range(n)],
+        type=MPV_TYPE,
+    )
+
+
+def _same_table(a: pd.DataFrame, b: pd.DataFrame) -> bool:
+    return (
+        list(a.columns) == list(b.columns)
+        and a.index.equals(b.index)
+        and a.dtypes.equals(b.dtypes)
+        and a.equals(b)
+    )
+
+
+def _append_mpv_sgens(net, buses: np.ndarray, *, gamma1_w: float, gamma2_wp: float) -> np.ndarray:
+    """``pandapower.create_sgens`` of the MPVs at ``buses``; returns their sgen indices.
+
+    What ``create_sgens`` makes of a table depends on the table before and on the MPVs' buses,
+    powers and ratings only through the ``bus``, ``p_mw`` and ``sn_mva`` values of the new rows
+    (``name`` is ``"MPV <k>"``, the index counts on from the table's): the table with MPVs is made
+    once per table before (on a copy), and every scenario that starts from an equal table takes
+    its first rows and writes its buses, powers and ratings in (``create_sgens`` costs
+    milliseconds of pandas work per call).
+    """
+    n = len(buses)
+    before = net.sgen
+    hit = next((h for h in _MPV_TABLES if _same_table(h[0], before)), None)
+    if hit is None or len(hit[1]) - len(before) < n:
+        _MPV_TABLES[:] = [h for h in _MPV_TABLES if h is not hit]
+        # as many rows as there are load buses (the most MPVs a scenario places), once
+        n_make = max(n, int(net.load.bus.nunique()))
+        scratch = copy.copy(net)
+        scratch["sgen"] = before.copy()
+        _create_mpv_sgens(scratch, np.resize(buses, n_make), gamma1_w=gamma1_w, gamma2_wp=gamma2_wp)
+        if len(_MPV_TABLES) >= _MPV_TABLES_SIZE:
+            _MPV_TABLES.pop(0)
+        hit = (before.copy(), scratch["sgen"])
+        _MPV_TABLES.append(hit)
+    m = len(before)
+    after = hit[1].iloc[: m + n].copy()
+    for col, value in (
+        ("bus", buses),
+        ("p_mw", np.full(n, w_to_mw(min(gamma1_w, gamma2_wp)))),
+        ("sn_mva", np.full(n, w_to_mw(gamma1_w))),
+    ):
+        values = after[col].to_numpy().copy()
+        values[m:] = np.asarray(value).astype(values.dtype)
+        after[col] = values
+    net["sgen"] = after
+    return after.index.to_numpy()[m:]
 
 
 def assign_zone_profiles(

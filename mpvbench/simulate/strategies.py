@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import scipy.sparse as sp
 
 from mpvbench.errors import ConfigError
 from mpvbench.simulate.bes import _BIG_MW, BesParams, BesResult, in_window, run_dispatch
@@ -69,10 +70,13 @@ def bus_residual_mw(
             continue
         idx = col(el.bus.to_numpy())
         ok = el.in_service.to_numpy(dtype=bool) & (idx >= 0)
-        # element -> bus incidence (n_element, n_bus): sums element columns into bus columns
-        incidence = np.zeros((len(el), len(buses)))
-        incidence[np.flatnonzero(ok), idx[ok]] = sign
-        out += np.asarray(p, dtype=float) @ incidence
+        # element -> bus incidence (n_bus, n_element), sparse: sums element columns into bus
+        # columns (a dense BLAS product costs milliseconds when BLAS threads compete for cores)
+        rows = np.flatnonzero(ok)
+        incidence = sp.csr_matrix(
+            (np.full(rows.size, sign), (idx[ok], rows)), shape=(len(buses), len(el))
+        )
+        out += (incidence @ np.asarray(p, dtype=float).T).T
     return pd.DataFrame(out, columns=pd.Index(buses))
 
 

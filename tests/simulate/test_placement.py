@@ -57,6 +57,42 @@ def test_mpv_sgens(net):
     assert table.columns.tolist() == ["sgen", "bus", "load", "zone", "profile_id", "wp", "va_limit"]
 
 
+@pytest.mark.parametrize("grid", ["1-LV-rural1--2-sw", "1-LV-semiurb4--2-sw"])
+def test_mpv_sgens_equal_pandapower_create_sgens(grid):
+    """add_mpvs reuses one sgen table per grid: it must be the table create_sgens makes.
+
+    Scenarios with more and fewer MPVs and other gamma1/gamma2 in turn (the reused table is made
+    for the first and cut to each later one); exact equality of values, dtypes, index and column
+    order against pandapower's own ``create_sgens`` on a copy of the same grid.
+    """
+    import pandapower as pp
+    import pandas as pd
+
+    from mpvbench.simulate.grids import copy_net
+    from mpvbench.simulate.mpv_profiles import w_to_mw
+
+    base = load_grid(grid)
+    zones = feeder_zones(base)
+    for k, (beta, g1, g2) in enumerate(
+        [(0.3, 600.0, 800.0), (1.0, 800.0, 2000.0), (0.1, 1000.0, 1200.0), (0.7, 800.0, 600.0)]
+    ):
+        ours, ref = copy_net(base), copy_net(base)
+        sites = choose_mpv_buses(ours, beta=beta, rng=np.random.default_rng(k))
+        add_mpvs(ours, sites, zones, gamma1_w=g1, gamma2_wp=g2)
+        n = len(sites)
+        pp.create_sgens(
+            ref,
+            sites.bus.to_numpy(),
+            p_mw=np.full(n, w_to_mw(min(g1, g2))),
+            q_mvar=np.zeros(n),
+            sn_mva=np.full(n, w_to_mw(g1)),
+            name=[f"MPV {i}" for i in range(n)],
+            type="MPV",
+        )
+        pd.testing.assert_frame_equal(ours.sgen, ref.sgen, check_exact=True)
+        assert list(ours.sgen.dtypes) == list(ref.sgen.dtypes)
+
+
 def test_zone_profile_assignment():
     rng = np.random.default_rng(0)
     many = assign_zone_profiles([0, 1, 2], ["a", "b", "c", "d"], rng=rng)
