@@ -316,13 +316,29 @@ def case1_section() -> None:
     from mpvbench.simulate.study import run_study
 
     study = case_study(1)
+    done = []  # (seconds since the start, phase seconds) per finished scenario
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        run_study(study, out=f"{tmp}/case1", workers=2, progress=False)
+        run_study(
+            study,
+            out=f"{tmp}/case1",
+            workers=2,
+            progress=lambda o: done.append((time.perf_counter() - t0, o.seconds)),
+        )
         wall = time.perf_counter() - t0
     print(
         f"\n== case 1 ({study.n_scenarios} scenarios x {study.base.n_steps} steps, metrics, "
         f"2 workers): {wall:.1f} s wall (target < 60 s)"
+    )
+    split = {k: np.median([s.get(k, 0.0) for _, s in done]) for k in PHASES}
+    print(
+        f"start-up (study set-up, grid read, workers started) until the first scenario was done: "
+        f"{done[0][0]:.1f} s; last scenario done at {done[-1][0]:.1f} s"
+    )
+    print(
+        "median split of a scenario's time in a worker [ms]: "
+        + ", ".join(f"{k} {split[k] * 1e3:.1f}" for k in PHASES)
+        + f" (sum {sum(split.values()) * 1e3:.1f})"
     )
 
 

@@ -915,7 +915,8 @@ def _local_jobs(jobs: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
     from mpvbench.simulate.scenario import prepared_grids
 
     n_proc = min(workers, len(jobs))
-    threads = max(1, (os.cpu_count() or 1) // n_proc)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    threads = max(1, (cores or 1) // n_proc)
     grids = prepared_grids(job[0] for job in jobs)  # read once here, not once per worker
     with ProcessPoolExecutor(
         max_workers=n_proc, mp_context=ctx, initializer=_worker_init, initargs=(threads, grids)
