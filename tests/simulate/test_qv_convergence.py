@@ -134,3 +134,58 @@ def test_a_step_without_solution_names_inverters_and_voltages():
     message = str(info.value)
     assert "inverters furthest from their Q(V) curve" in message
     assert "at bus" in message and "pu" in message
+
+
+def _gauss_seidel_reference(a, k, vm, q_max, cap, v, sweeps=20_000):
+    """Plain nonlinear Gauss-Seidel on ``q_c = f_c(a_c + sum_j k_cj q_j / vm_j)`` (numpy)."""
+    v1, v2, v3, v4 = v
+    q = np.zeros(len(a))
+    for _ in range(sweeps):
+        old = q.copy()
+        for c in range(len(a)):
+            b = a[c] + k[c] @ (q / vm) - k[c, c] * q[c] / vm[c]
+            kc, qm, lim = k[c, c] / vm[c], q_max[c], min(q_max[c], cap[c])
+            if b < v2:
+                q[c] = min(qm * (v2 - b) / ((v2 - v1) + kc * qm), lim)
+            elif b > v3:
+                q[c] = max(-qm * (b - v3) / ((v4 - v3) + kc * qm), -lim)
+            else:
+                q[c] = 0.0
+        if np.max(np.abs(q - old)) < 1e-16:
+            break
+    return q
+
+
+@pytest.mark.parametrize("curve", list(CURVES))
+def test_qv_model_solve_matches_plain_gauss_seidel(curve):
+    """The inner Q(V) solve (direct solves on the sections Gauss-Seidel finds) gives the unique
+    solution of the model, the one plain Gauss-Seidel reaches, on coupled random instances.
+
+    Instances: 12 inverters on one feeder, sensitivity ``K_ij = x * min(i, j)`` (the shared
+    impedance of a radial line, symmetric positive definite) from weak to strong coupling,
+    voltages around the curve, some inverters at their capability limit. Every q satisfies its
+    own curve given the others (the model's defining equation) within 1e-12 pu, and agrees with
+    the reference within 1e-10 pu (both stop at changes below 1e-13 to 1e-16 pu; the reference's
+    linear convergence leaves it within ~1e-12 of the solution).
+    """
+    from mpvbench.simulate._batched import solve_qv_model
+
+    v = CURVES[curve]
+    rng = np.random.default_rng(7)
+    n = 12
+    idx = np.arange(1, n + 1)
+    for x in (1e-4, 1e-3, 1e-2, 5e-2):
+        k = x * np.minimum.outer(idx, idx).astype(float)
+        vm = rng.uniform(0.97, 1.08, n)
+        a = rng.uniform(v[0] - 0.02, v[3] + 0.02, n)
+        q_max = rng.uniform(0.002, 0.01, n)
+        cap = np.where(rng.random(n) < 0.3, 0.5 * q_max, 10.0)
+        q = np.zeros(n)
+        sweeps = solve_qv_model(a, k, vm, q, q_max, cap, *v, 1e-13, 10_000)
+        assert sweeps < 10_000
+        for c in range(n):
+            b = a[c] + k[c] @ (q / vm)  # the voltage inverter c sees, its own q included
+            target = qc.q_of_v(b, v1=v[0], v2=v[1], v3=v[2], v4=v[3], q_max=q_max[c])
+            assert abs(q[c] - np.clip(target, -cap[c], cap[c])) < 1e-12
+        ref = _gauss_seidel_reference(a, k, vm, q_max, cap, v)
+        np.testing.assert_allclose(q, ref, atol=1e-10, rtol=0)
