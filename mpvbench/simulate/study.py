@@ -912,7 +912,15 @@ def _local_jobs(jobs: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
     from concurrent.futures import as_completed
 
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold threads
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+    from mpvbench.simulate.scenario import prepared_grids
+
+    n_proc = min(workers, len(jobs))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    threads = max(1, (cores or 1) // n_proc)
+    grids = prepared_grids(job[0] for job in jobs)  # read once here, not once per worker
+    with ProcessPoolExecutor(
+        max_workers=n_proc, mp_context=ctx, initializer=_worker_init, initargs=(threads, grids)
+    ) as pool:
         futures = [pool.submit(_scenario_job, job) for job in jobs]
         try:
             for future in as_completed(futures):
@@ -921,6 +929,21 @@ def _local_jobs(jobs: list[tuple], workers: int) -> Iterator[dict[str, Any]]:
             for future in futures:
                 future.cancel()
             raise
+
+
+def _worker_init(threads: int, grids: dict) -> None:
+    """Start a local worker: its share of the cores, and the grid templates read by the parent.
+
+    Each worker's power-flow kernel would otherwise start one thread per core, so that ``workers``
+    processes oversubscribe the machine ``workers``-fold and lose more to contention than the
+    threads gain. ``grids`` are the templates of :func:`~mpvbench.simulate.scenario.prepared_grids`.
+    """
+    import numba
+
+    from mpvbench.simulate.scenario import seed_prepared_grids
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    seed_prepared_grids(grids)
 
 
 def _dask_jobs(jobs: list[tuple], scheduler: Any) -> Iterator[dict[str, Any]]:
@@ -1149,10 +1172,34 @@ def _run_in(
 def _serial_jobs(
     todo: list[ScenarioConfig], store: Any, outputs: Outputs, parts: Path, callback
 ) -> Iterator[dict[str, Any]]:
-    for cfg in todo:
-        output = run_scenario(cfg, store=store, outputs=outputs)
-        summary = _write_parts(output, parts, outputs)
+    """Run the scenarios one after the other in this process.
+
+    A scenario's part files are written (and flushed to disk) in a second thread while the next
+    scenario is computed. The files change in the same order as without it: scenario k's parts,
+    its manifest entry (written by the caller when k is yielded), then scenario k+1's parts.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    def finish(pending) -> dict[str, Any]:
+        future, output = pending
+        summary = future.result()
         if callback is not None:
             callback(output)
             summary["_called"] = True
-        yield summary
+        return summary
+
+    pending = None
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="mpvbench-parts") as writer:
+        try:
+            for cfg in todo:
+                output = run_scenario(cfg, store=store, outputs=outputs)
+                if pending is not None:
+                    done, pending = pending, None
+                    yield finish(done)
+                pending = (writer.submit(_write_parts, output, parts, outputs), output)
+            if pending is not None:
+                done, pending = pending, None
+                yield finish(done)
+        finally:
+            if pending is not None:  # stopped by an error: let the writer finish first
+                pending[0].exception()
