@@ -40,6 +40,26 @@ def split_header(path: Path, *, delimiter: str = ",", skip_lines: int = 0) -> tu
     raise IngestError(f"{path}: the file is empty (no header line)")
 
 
+def _rejecting(
+    block: LineBlock,
+    reject: np.ndarray,
+    reason: str,
+    names: Sequence[str],
+    delimiter: str,
+    columns: Sequence[str] | None,
+) -> tuple[pa.Table, np.ndarray, np.ndarray, list[str]]:
+    """:func:`read_csv_block` of the lines not in ``reject``; those are bad, with ``reason``."""
+    keep = np.flatnonzero(~reject)
+    table, good, bad, reasons = read_csv_block(
+        block.subset(keep), names, delimiter=delimiter, columns=columns
+    )
+    rejected = np.flatnonzero(reject)
+    all_bad = np.concatenate([keep[bad], rejected])
+    all_reasons = reasons + [reason] * len(rejected)
+    order = np.argsort(all_bad, kind="stable")
+    return table, keep[good], all_bad[order], [all_reasons[i] for i in order]
+
+
 def read_csv_block(
     block: LineBlock,
     names: Sequence[str],
@@ -66,27 +86,14 @@ def read_csv_block(
         has_cr = np.array(
             [b"\r" in block.data[block.starts[i] : block.ends[i]] for i in range(len(block))]
         )
-        keep = np.flatnonzero(~has_cr)
-        table, good, bad, reasons = read_csv_block(
-            block.subset(keep), names, delimiter=delimiter, columns=columns
+        return _rejecting(
+            block, has_cr, "stray carriage return inside the line", names, delimiter, columns
         )
-        cr_pos = np.flatnonzero(has_cr)
-        all_bad = np.concatenate([keep[bad], cr_pos])
-        all_reasons = reasons + ["stray carriage return inside the line"] * len(cr_pos)
-        order = np.argsort(all_bad, kind="stable")
-        return table, keep[good], all_bad[order], [all_reasons[i] for i in order]
     odd = _odd_quotes(block)
     if odd.any():
         # An unbalanced quote would swallow the following lines into one field: reject the line.
-        keep = np.flatnonzero(~odd)
-        table, good, bad, reasons = read_csv_block(
-            block.subset(keep), names, delimiter=delimiter, columns=columns
-        )
-        q_pos = np.flatnonzero(odd)
-        all_bad = np.concatenate([keep[bad], q_pos])
-        all_reasons = reasons + ["unbalanced quote (odd number of '\"' in the line)"] * len(q_pos)
-        order = np.argsort(all_bad, kind="stable")
-        return table, keep[good], all_bad[order], [all_reasons[i] for i in order]
+        reason = "unbalanced quote (odd number of '\"' in the line)"
+        return _rejecting(block, odd, reason, names, delimiter, columns)
     import pyarrow.csv as pacsv
 
     invalid: list[tuple[int, str]] = []
