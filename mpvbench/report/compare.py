@@ -31,7 +31,7 @@ import pandas as pd
 
 from mpvbench.errors import MpvbenchError
 from mpvbench.report import figures
-from mpvbench.report.html import _CSS, _LEGACY, TABLE_COLUMNS, _img, _label
+from mpvbench.report.html import _LEGACY, TABLE_COLUMNS, _img, _label, write_page
 
 __all__ = ["build_comparison", "comparison_table", "RUN_LABELS"]
 
@@ -252,14 +252,11 @@ def build_comparison(
         parts.append(_img(png, "paper metrics per scenario, run A and run B"))
 
     out_path = Path(out) if out is not None else ra.path / f"compare-{rb.path.name}.html"
-    css = _CSS + "td.id { text-align: left; font-family: monospace; }\n"
-    page = (
-        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        f"<title>{html.escape(ra.config.name)} - two runs compared - mpvbench report</title>"
-        '<link rel="icon" href="data:,">'
-        f"<style>{css}</style></head><body>\n" + "\n".join(parts) + "\n</body></html>\n"
+    write_page(
+        out_path,
+        f"{ra.config.name} - two runs compared - mpvbench report",
+        parts,
+        css="td.id { text-align: left; font-family: monospace; }\n",
     )
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    out_path.write_text(page, encoding="utf-8")
     logger.info("comparison written to %s", out_path)
     return out_path

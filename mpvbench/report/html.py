@@ -245,13 +245,19 @@ def build_report(
         parts.append('<p class="note">No per-step tables in this folder (outputs = "metrics").</p>')
 
     out_path = Path(out) if out is not None else path / REPORT_FILE
+    write_page(out_path, f"{config.name} - mpvbench report", parts)
+    logger.info("report written to %s", out_path)
+    return out_path
+
+
+def write_page(out_path: Path, title: str, parts: list[str], css: str = "") -> None:
+    """Write one self-contained HTML page: ``title``, the report's style sheet (plus ``css``)
+    and the body ``parts`` (HTML fragments, already escaped)."""
     page = (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
-        f"<title>{html.escape(config.name)} - mpvbench report</title>"
+        f"<title>{html.escape(title)}</title>"
         '<link rel="icon" href="data:,">'
-        f"<style>{_CSS}</style></head><body>\n" + "\n".join(parts) + "\n</body></html>\n"
+        f"<style>{_CSS}{css}</style></head><body>\n" + "\n".join(parts) + "\n</body></html>\n"
     )
     out_path.parent.mkdir(parents=True, exist_ok=True)
     out_path.write_text(page, encoding="utf-8")
-    logger.info("report written to %s", out_path)
-    return out_path
