@@ -461,17 +461,20 @@ def _rank_siblings(win, siblings, ks, p_full, pot, stable, hour, day) -> list[tu
     return ranked
 
 
-def _ranked_around(a, b, others, ks, p_full, pot, stable, hour, day, per_day) -> list[tuple]:
+def _ranked_around(
+    a, b, others, ks, p_full, pot, stable, hour, day, per_day
+) -> tuple[list[tuple], np.ndarray]:
     """:func:`_rank_siblings` over ``CALIBRATION_DAYS`` around the run ``[a, b)``, or over
-    ``CALIBRATION_WIDE_DAYS`` where nothing could be calibrated in the narrow window."""
+    ``CALIBRATION_WIDE_DAYS`` where nothing could be calibrated in the narrow window; with the
+    window used."""
     n = len(p_full)
-    ranked = []
+    ranked, win = [], np.arange(0)
     for half_days in (CALIBRATION_DAYS, CALIBRATION_WIDE_DAYS):
-        lo, hi = max(0, a - half_days * per_day), min(n, b + half_days * per_day)
-        ranked = _rank_siblings(np.arange(lo, hi), others, ks, p_full, pot, stable, hour, day)
+        win = np.arange(max(0, a - half_days * per_day), min(n, b + half_days * per_day))
+        ranked = _rank_siblings(win, others, ks, p_full, pot, stable, hour, day)
         if ranked:
             break
-    return ranked
+    return ranked, win
 
 
 def _fill_from_ranked(idx, ranked, fp, source, sib_used, pot, hour) -> None:
@@ -505,7 +508,7 @@ def _fill_from_siblings(
     """Step 3 of the module docstring, in place, one run of ``todo`` at a time."""
     ks = [s.k() for s in siblings]
     for a, b in _runs(todo):
-        ranked = _ranked_around(a, b, siblings, ks, p_full, pot, stable, hour, day, per_day)
+        ranked, _ = _ranked_around(a, b, siblings, ks, p_full, pot, stable, hour, day, per_day)
         _fill_from_ranked(np.arange(a, b), ranked, fp, source, sib_used, pot, hour)
 
 
@@ -530,11 +533,10 @@ def _fill_from_neighbours(
     (:func:`_self_day_error`, the same error measure).
     """
     a, b = int(idx[0]), int(idx[-1]) + 1
-    ranked = _ranked_around(a, b, neighbours, ks, p_full, pot, stable, hour, day, per_day)
+    ranked, win = _ranked_around(a, b, neighbours, ks, p_full, pot, stable, hour, day, per_day)
     if not ranked:
         return
-    lo, hi = max(0, a - CALIBRATION_DAYS * per_day), min(len(fp), b + CALIBRATION_DAYS * per_day)
-    win = np.arange(lo, hi)
+    # over the same window as the neighbours' errors
     own_err = _self_day_error(p_full[win], pot[win], stable[win], day[win])
     better = [r for r in ranked if r[5] < own_err]
     _fill_from_ranked(idx, better, fp, source, sib_used, pot, hour)

@@ -495,7 +495,7 @@ def _system_readings(store, system_id: str, ranges: dict | None = None) -> pd.Da
     # one block per column, each freed as soon as it is converted: no second copy of the table
     frame = table.to_pandas(self_destruct=True, split_blocks=True)
     del table
-    _release_memory()
+    pa.default_memory_pool().release_unused()
     if not isinstance(frame["source_file"].dtype, pd.CategoricalDtype):
         frame["source_file"] = frame["source_file"].astype("category")
     t_int = pd.DatetimeIndex(frame["ts"]).asi8
