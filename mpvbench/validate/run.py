@@ -495,7 +495,7 @@ def _system_readings(store, system_id: str, ranges: dict | None = None) -> pd.Da
     # one block per column, each freed as soon as it is converted: no second copy of the table
     frame = table.to_pandas(self_destruct=True, split_blocks=True)
     del table
-    pa.default_memory_pool().release_unused()
+    _release_memory()  # the files' tables are gone: the checks' arrays reuse that memory
     if not isinstance(frame["source_file"].dtype, pd.CategoricalDtype):
         frame["source_file"] = frame["source_file"].astype("category")
     t_int = pd.DatetimeIndex(frame["ts"]).asi8
