@@ -370,7 +370,7 @@ def _ts_int(ts: pd.Series) -> np.ndarray:
     """Microseconds since the epoch, the store's resolution."""
     values = ts.array
     if isinstance(values, pd.arrays.DatetimeArray) and values.unit == "ns":
-        ns = values._ndarray.view(np.int64)  # tz-aware: its UTC datetime64 values
+        ns = values.asi8  # nanoseconds since the epoch (UTC for tz-aware stamps), NaT as int64 min
         if not len(ns) or ns.min() != np.iinfo(np.int64).min:  # no NaT
             return ns // 1000  # floored, as numpy's unit conversion
     return ts.to_numpy(dtype="datetime64[us]").astype(np.int64)
