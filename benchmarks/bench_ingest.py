@@ -163,11 +163,16 @@ print(json.dumps({"seconds": dt, "rows": len(df),
 """
 
 
-def _run(code: str, *args: str) -> dict:
+def run_child(code: str, *args: str) -> dict:
+    """Run ``code`` in a fresh Python process (its own peak memory); its last JSON line.
+
+    Lines that are not JSON objects (a DuckDB progress bar on long queries) are skipped.
+    """
     out = subprocess.run(
         [sys.executable, "-c", code, *args], check=True, capture_output=True, text=True
     )
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    lines = [x for x in out.stdout.splitlines() if x.startswith("{")]
+    return json.loads(lines[-1])
 
 
 def _report(title: str, rows: int, mine: dict, base: dict, reader: dict | None = None) -> None:
@@ -218,8 +223,8 @@ def main() -> None:
                 f"generated {rows:,} rows in {sum(1 for _ in raw.rglob('*.csv'))} files "
                 f"({size_mb:,.0f} MB) in {time.perf_counter() - t0:.1f} s"
             )
-            base = _run(_BASELINE, str(raw), str(work / "baseline"))
-            mine = _run(_MPVBENCH, str(raw), str(work / "store"))
+            base = run_child(_BASELINE, str(raw), str(work / "baseline"))
+            mine = run_child(_MPVBENCH, str(raw), str(work / "store"))
             _report("case 1, vendor CSV logs (myStrom)", rows, mine, base)
         if args.case in ("wide", "both"):
             raw = work / "raw-wide"
@@ -232,9 +237,9 @@ def main() -> None:
                 f"\ngenerated {rows:,} cells in one wide file ({size_mb:,.0f} MB) "
                 f"in {time.perf_counter() - t0:.1f} s"
             )
-            base = _run(_BASELINE_WIDE, str(raw), str(work / "baseline-wide"))
-            mine = _run(_MPVBENCH, str(raw), str(work / "store-wide"))
-            reader = _run(_READER_WIDE, str(raw))
+            base = run_child(_BASELINE_WIDE, str(raw), str(work / "baseline-wide"))
+            mine = run_child(_MPVBENCH, str(raw), str(work / "store-wide"))
+            reader = run_child(_READER_WIDE, str(raw))
             assert reader["rows"] == reader["read"] == rows, reader
             _report(
                 "case 2, wide release layout at 10 s (p_watt_10s.csv)", rows, mine, base, reader

@@ -23,7 +23,6 @@ With ``--keep DIR`` the data stays there, and a second run reuses its store.
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import subprocess
 import sys
@@ -33,7 +32,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_ingest import generate  # noqa: E402
+from bench_ingest import generate, run_child  # noqa: E402
 
 SYSTEMS_TOML = """[sites.bench]
 latitude_deg = 48.89
@@ -86,14 +85,6 @@ print(json.dumps({"seconds": dt, "rows": len(df), "intervals": len(out),
 """
 
 
-def _run(code: str, *args: str) -> dict:
-    out = subprocess.run(
-        [sys.executable, "-c", code, *args], check=True, capture_output=True, text=True
-    )
-    # the last JSON object on stdout (DuckDB may draw a progress bar there on long queries)
-    return json.loads(out.stdout[out.stdout.rindex('{"seconds"') :].strip())
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--days", type=int, default=365)
@@ -125,8 +116,8 @@ def main() -> None:
                 f"generated {rows:,} rows in {t1 - t0:.1f} s, ingested in {t2 - t1:.1f} s "
                 f"(not part of the figures below)"
             )
-        base = _run(_BASELINE, str(store))
-        mine = _run(_MPVBENCH, str(store))
+        base = run_child(_BASELINE, str(store))
+        mine = run_child(_MPVBENCH, str(store))
     finally:
         if args.keep is None:
             shutil.rmtree(work, ignore_errors=True)

@@ -20,7 +20,6 @@ Prints seconds, rows/s, the ratio and peak memory. Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import subprocess
 import sys
@@ -29,7 +28,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_ingest import generate  # noqa: E402
+from bench_ingest import generate, run_child  # noqa: E402
 
 SITES = {"a": (48.89, 8.69), "b": (49.01, 8.40)}
 
@@ -83,14 +82,6 @@ def _systems_toml(raw: Path, systems: int) -> None:
     (raw / "systems.toml").write_text("\n".join(lines))
 
 
-def _run(code: str, *args: str) -> dict:
-    out = subprocess.run(
-        [sys.executable, "-c", code, *args], check=True, capture_output=True, text=True
-    )
-    lines = [x for x in out.stdout.splitlines() if x.startswith("{")]  # skip progress output
-    return json.loads(lines[-1])
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--days", type=int, default=365)
@@ -107,8 +98,8 @@ def main() -> None:
             subprocess.run([sys.executable, "-c", _INGEST, str(raw), str(store)], check=True)
             shutil.rmtree(raw)
             print(f"generated and ingested {rows:,} rows in {time.perf_counter() - t0:.1f} s")
-        base = _run(_BASELINE, str(store))
-        mine = _run(_MPVBENCH, str(store))
+        base = run_child(_BASELINE, str(store))
+        mine = run_child(_MPVBENCH, str(store))
     finally:
         if args.keep is None:
             shutil.rmtree(work, ignore_errors=True)
