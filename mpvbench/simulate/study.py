@@ -1172,34 +1172,10 @@ def _run_in(
 def _serial_jobs(
     todo: list[ScenarioConfig], store: Any, outputs: Outputs, parts: Path, callback
 ) -> Iterator[dict[str, Any]]:
-    """Run the scenarios one after the other in this process.
-
-    A scenario's part files are written (and flushed to disk) in a second thread while the next
-    scenario is computed. The files change in the same order as without it: scenario k's parts,
-    its manifest entry (written by the caller when k is yielded), then scenario k+1's parts.
-    """
-    from concurrent.futures import ThreadPoolExecutor
-
-    def finish(pending) -> dict[str, Any]:
-        future, output = pending
-        summary = future.result()
+    for cfg in todo:
+        output = run_scenario(cfg, store=store, outputs=outputs)
+        summary = _write_parts(output, parts, outputs)
         if callback is not None:
             callback(output)
             summary["_called"] = True
-        return summary
-
-    pending = None
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="mpvbench-parts") as writer:
-        try:
-            for cfg in todo:
-                output = run_scenario(cfg, store=store, outputs=outputs)
-                if pending is not None:
-                    done, pending = pending, None
-                    yield finish(done)
-                pending = (writer.submit(_write_parts, output, parts, outputs), output)
-            if pending is not None:
-                done, pending = pending, None
-                yield finish(done)
-        finally:
-            if pending is not None:  # stopped by an error: let the writer finish first
-                pending[0].exception()
+        yield summary
