@@ -20,6 +20,7 @@ _COMMANDS = {
     "sample": "mpvbench.sample.cli:sample_command",
     "ingest": "mpvbench.ingest.cli:ingest_command",
     "query": "mpvbench.store.cli:query_command",
+    "check": "mpvbench.store.cli:check_command",
     "profiles": "mpvbench.profiles.cli:profiles_command",
     "simulate": "mpvbench.simulate.cli:simulate_command",
     "validate": "mpvbench.validate.cli:validate_command",

@@ -54,7 +54,14 @@ from mpvbench.errors import IngestError, MpvbenchError, StoreError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.detect import explain_format, resolve_format
 from mpvbench.ingest.readers._lines import raw_lines
-from mpvbench.store import Store, Transaction, open_store, partition_dir
+from mpvbench.store import (
+    INGEST_TABLES,
+    HashingSink,
+    Store,
+    Transaction,
+    open_store,
+    partition_dir,
+)
 
 __all__ = ["ingest", "IngestReport", "FileReport"]
 
@@ -507,6 +514,8 @@ class _PartWriter:
         self.fmt, self.source_file, self.inverted = fmt, source_file, inverted
         self.checkpoints = checkpoints
         self.writers: dict[str, pq.ParquetWriter] = {}
+        self.sinks: dict[str, HashingSink] = {}  # each file hashed as it is written
+        self.digests: dict = {}  # rel -> FileDigest, once closed
         self.counts: dict[str, int] = {}
         self.written: list[str] = []
         # Parquet encoding runs in one writer thread (it releases the GIL), in submission order,
@@ -606,7 +615,10 @@ class _PartWriter:
         writer = self.writers.get(rel)
         if writer is None:
             (self.root / part).mkdir(parents=True, exist_ok=True)
-            writer = pq.ParquetWriter(self.root / rel, _WRITE_SCHEMA, **READINGS_PARQUET_OPTIONS)
+            sink = self.sinks[rel] = HashingSink(self.root / rel)
+            writer = pq.ParquetWriter(
+                sink.output_stream(), _WRITE_SCHEMA, **READINGS_PARQUET_OPTIONS
+            )
             self.writers[rel] = writer
             self.counts[rel] = 0
             self.written.append(rel)
@@ -620,10 +632,16 @@ class _PartWriter:
             self._drain()
             for writer in self.writers.values():
                 writer.close()
+            for rel, sink in self.sinks.items():
+                sink.close()
+                self.digests[rel] = sink.digest
         except OSError as exc:
             raise StoreWriteError(self.root, exc) from exc
         finally:
             self.writers = {}
+            for sink in self.sinks.values():
+                sink.close()
+            self.sinks = {}
         return self.written
 
     def remove(self) -> None:
@@ -656,7 +674,7 @@ def _warm_up() -> None:
 def _read_in_worker(fmt: str, path: Path, ctx: ReadContext, writer: _PartWriter):
     """Read and write a whole file in a worker process.
 
-    Returns ("ok", [chunk infos], written files), ("failed", message, []) or
+    Returns ("ok", [chunk infos], {written file: its digest}), ("failed", message, []) or
     ("store-error", message, []).
     """
     from mpvbench.ingest.readers import READERS
@@ -664,7 +682,8 @@ def _read_in_worker(fmt: str, path: Path, ctx: ReadContext, writer: _PartWriter)
     worker_checkpoint(path.name)
     try:
         infos = [writer.add(c) for c in READERS[fmt](path, ctx)]
-        return "ok", infos, writer.close()
+        writer.close()
+        return "ok", infos, dict(writer.digests)
     except StoreError as exc:
         writer.remove()
         return "store-error", str(exc), []
@@ -721,6 +740,7 @@ class _FileState:
     rel: str
     fmt: str
     written: list[str] = field(default_factory=list)
+    digests: dict = field(default_factory=dict)  # written file -> FileDigest
     part_writer: _PartWriter | None = None
     drops: dict[str, list[np.ndarray]] = field(default_factory=dict)
     rejects: list[pd.DataFrame] = field(default_factory=list)
@@ -988,6 +1008,7 @@ class _Ingest:
     def finish_file(self, state: _FileState) -> None:
         if state.part_writer is not None:
             state.written = state.part_writer.close()
+            state.digests = dict(state.part_writer.digests)
         for rel, drops in state.drops.items():  # rows that de-duplication rejected
             path = self.root_store / rel
             table = pq.read_table(path, schema=_WRITE_SCHEMA)
@@ -996,14 +1017,22 @@ class _Ingest:
             if rel in state.dup_checks:
                 self._verify_duplicates(state, rel, table, keep)
             if keep.any():
-                tmp = path.with_name(path.name + ".tmp")
-                pq.write_table(table.filter(pa.array(keep)), tmp, **READINGS_PARQUET_OPTIONS)
-                os.replace(tmp, path)
+                sink = HashingSink(path.with_name(path.name + ".tmp"))
+                try:
+                    pq.write_table(
+                        table.filter(pa.array(keep)),
+                        sink.output_stream(),
+                        **READINGS_PARQUET_OPTIONS,
+                    )
+                finally:
+                    sink.close()
+                os.replace(sink.path, path)
+                state.digests[rel] = sink.digest
             else:
                 path.unlink()
                 state.written.remove(rel)
         for rel in state.written:
-            self.tx.add_file("readings", rel)
+            self.tx.add_file("readings", rel, digest=state.digests.get(rel))
         self.new_readings.extend(state.written)
         self.evict_indexes()
         frames = list(state.rejects)
@@ -1113,8 +1142,8 @@ class _Ingest:
         """Append rows to this ingest's one file of the quarantine or duplicates table."""
         writer = self.writers.get(name)
         if writer is None:
-            path = self.tx.new_file(name)
-            writer = pq.ParquetWriter(path, table.schema, **PARQUET_OPTIONS)
+            sink = self.tx.new_sink(name)  # closed, and its digest recorded, at commit
+            writer = pq.ParquetWriter(sink.output_stream(), table.schema, **PARQUET_OPTIONS)
             self.writers[name] = writer
         writer.write_table(table)
 
@@ -1340,6 +1369,7 @@ class _Ingest:
             if isinstance(result, tuple):  # from a worker process (see _read_in_worker)
                 status, payload, written = result
                 state.written = list(written)
+                state.digests = dict(written) if isinstance(written, dict) else {}
                 if status == "store-error":
                     raise StoreError(payload)
                 if status == "failed":
@@ -1452,8 +1482,9 @@ class _Ingest:
             from mpvbench.releases import provenance
 
             ok = [(r["path"], r["sha256"]) for r in self.ingest_rows if r["status"] == "ok"]
+            formats = {r["path"]: r["format"] for r in self.ingest_rows if r["status"] == "ok"}
             release_ids, releases = provenance(
-                ok, ingest_id=self.ingest_id, recorded_at=self.started_at
+                ok, ingest_id=self.ingest_id, recorded_at=self.started_at, formats=formats
             )
             for r in self.ingest_rows:
                 r["release_id"] = release_ids.get(r["path"])
@@ -1538,6 +1569,7 @@ def ingest(
         raise IngestError(f"lock_timeout must be >= 0 s, got {lock_timeout:g}")
     try:
         with store.transaction(lock_timeout=lock_timeout, purpose="ingest", on_wait=on_wait) as tx:
+            store.require_intact(INGEST_TABLES, command="ingest")  # size and footer of each
             job = _Ingest(
                 tx,
                 Path(raw_path),

@@ -17,7 +17,6 @@ from typing import Any
 
 import duckdb
 import pandas as pd
-import pyarrow.parquet as pq
 
 from mpvbench import _schema
 from mpvbench.errors import StoreError
@@ -28,7 +27,16 @@ from mpvbench.store._files import (
     committed_files,
     partition_dir,
     read_manifest,
+    recorded_digests,
     table_files,
+)
+from mpvbench.store._integrity import (
+    FileDigest,
+    FileProblem,
+    HashingSink,
+    full_check,
+    quick_check,
+    repair_command,
 )
 from mpvbench.store._txn import Transaction
 from mpvbench.store._views import VIEWS, create_views, sql_str, view_sql
@@ -36,6 +44,10 @@ from mpvbench.store._views import VIEWS, create_views, sql_str, view_sql
 __all__ = [
     "Store",
     "Transaction",
+    "FileDigest",
+    "FileProblem",
+    "HashingSink",
+    "INGEST_TABLES",
     "open_store",
     "default_store_path",
     "partition_dir",
@@ -48,6 +60,8 @@ __all__ = [
 #: Statement types that ``Store.sql`` runs: queries only. Everything else (``COPY``, ``ATTACH``,
 #: ``CREATE``, ``INSERT``, ``EXPORT``, ``SET``, ``INSTALL``/``LOAD``, ``PRAGMA``, ``CALL``) is refused.
 READ_ONLY_STATEMENTS = frozenset({"SELECT", "EXPLAIN"})
+#: The tables an ingest writes (and reads back: the de-duplication index, the ingested files).
+INGEST_TABLES = ("readings", "quarantine", "duplicates", "ingests", "systems", "releases")
 
 
 def default_store_path() -> Path:
@@ -334,6 +348,79 @@ class Store:
         return self.sql('SELECT * FROM flags ORDER BY system_id, "check", start')
 
     # -- integrity ---------------------------------------------------------------------------
+    def digests(self) -> dict[str, FileDigest]:
+        """Size and sha256 the manifest records per committed file (relative path -> digest);
+        files of a store written before checksums were kept have none until its next write."""
+        return recorded_digests(self.manifest)
+
+    def verify(
+        self, tables: Sequence[str] | None = None, *, full: bool = False, schemas: bool = True
+    ) -> list[FileProblem]:
+        """Missing or damaged committed files of ``tables`` (default: all).
+
+        Parameters
+        ----------
+        tables : sequence of str, optional
+            Only the files of these tables.
+        full : bool
+            False: size and Parquet footer (a few kilobytes per file, what every stage checks
+            on open). True: also the sha256 of every file against the manifest's, and files
+            without a recorded checksum are listed (kind ``unrecorded``).
+        schemas : bool
+            Also compare each file's column names and types (from its footer) with its
+            table's (a column rewritten as strings is damage).
+
+        Returns
+        -------
+        list of FileProblem
+            Empty when every file is intact.
+        """
+        manifest = self.manifest
+        recorded = recorded_digests(manifest)
+        problems: list[FileProblem] = []
+        check = full_check if full else quick_check
+        for table in tables if tables is not None else TABLE_DIRS:
+            if table not in TABLE_DIRS:
+                raise StoreError(f"unknown table {table!r}; known: {', '.join(TABLE_DIRS)}")
+            for rel in dict.fromkeys(table_files(manifest, table)):
+                digest = recorded.get(rel)
+                schema = _schema.TABLES[table] if schemas else None
+                problem = check(self.path / rel, digest, schema)
+                if problem == "missing":
+                    problems.append(FileProblem(rel, table, "missing", "missing"))
+                elif problem:
+                    problems.append(FileProblem(rel, table, f"damaged: {problem}"))
+                elif full and digest is None:
+                    problems.append(
+                        FileProblem(
+                            rel,
+                            table,
+                            "no checksum recorded (written before mpvbench kept checksums; "
+                            "the next write to the store records it)",
+                            "unrecorded",
+                        )
+                    )
+        return problems
+
+    def require_intact(
+        self, tables: Sequence[str], *, command: str = "this command", schemas: bool = True
+    ) -> None:
+        """Raise :class:`StoreError` naming the first missing or damaged file of ``tables``.
+
+        The cheap check every stage runs on the tables it reads when it opens the store: size
+        and Parquet footer of each file (see :meth:`verify`).
+        """
+        problems = self.verify(tables, schemas=schemas)
+        if not problems:
+            return
+        first = problems[0]
+        more = f" ({len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise StoreError(
+            f"{self.path}/{first.rel}: {first.problem}{more}; {command} needs the "
+            f"{first.table} table; {repair_command(first.table, self.path)}; "
+            f"`mpvbench check --store {self.path}` lists every damaged file"
+        )
+
     def leftovers(self) -> list[str]:
         """Files in the store's folders that the manifest does not list.
 
@@ -361,25 +448,22 @@ class Store:
     def check(self) -> list[str]:
         """Consistency checks of the committed state; returns a list of problems (empty = good).
 
-        Checks that the manifest can be read, every listed file exists with its table's schema,
-        readings are unique per system and time, and each ingested file's accounting holds:
+        Checks that the manifest can be read, every listed file is intact (its size and sha256
+        are those the manifest records, its Parquet footer reads), readings are unique per
+        system and time, and each ingested file's accounting holds:
         rows read = accepted + quarantined + duplicates + skipped, with those numbers matching
         the rows actually stored.
         """
         problems: list[str] = []
         try:
-            manifest = self.manifest
+            _ = self.manifest
         except StoreError as exc:
             return [str(exc)]
-        for rel in sorted(committed_files(manifest)):
-            path = self.path / rel
-            if not path.is_file():
-                problems.append(f"missing file {rel}")
-                continue
-            try:
-                pq.read_schema(path)
-            except Exception as exc:  # noqa: BLE001 - report any unreadable file
-                problems.append(f"unreadable file {rel}: {exc}")
+        for problem in self.verify(full=True):
+            if problem.kind == "missing":
+                problems.append(f"missing file {problem.rel}")
+            elif problem.kind == "damaged":
+                problems.append(f"unreadable file {problem.rel}: {problem.problem}")
         if problems:
             return problems
         dup = self.sql(

@@ -30,6 +30,7 @@ from urllib.parse import quote
 from mpvbench import _schema
 from mpvbench._faults import checkpoint
 from mpvbench.errors import StoreError
+from mpvbench.store._integrity import FileDigest
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
@@ -39,6 +40,9 @@ TABLE_DIRS = tuple(_schema.TABLES)
 #: manifest is a damaged store, or someone else's folder: it is never written to).
 STORE_NAMES = frozenset({*TABLE_DIRS, MANIFEST, "catalog.duckdb", ".txn"})
 JOURNAL_DIR = ".txn"
+#: Manifest key of the committed files' sizes and checksums: ``{rel: {"size_bytes", "sha256"}}``
+#: (absent in stores written before checksums were recorded).
+FILES_KEY = "files"
 
 RECOVERY_HINT = (
     "nothing was changed or deleted; to start afresh, move this folder aside and ingest the raw "
@@ -95,6 +99,10 @@ def validate_manifest(manifest: Any, where: Path) -> dict[str, Any]:
         if not ok:
             raise StoreError(f"{prefix} (entry {table!r}); {RECOVERY_HINT}")
         out[table] = value
+    files = manifest.get(FILES_KEY, {})
+    if not isinstance(files, dict):
+        raise StoreError(f"{prefix} (entry {FILES_KEY!r}); {RECOVERY_HINT}")
+    out[FILES_KEY] = files
     return out
 
 
@@ -140,6 +148,18 @@ def table_files(manifest: dict[str, Any], table: str) -> list[str]:
 
 def committed_files(manifest: dict[str, Any]) -> set[str]:
     return {rel for table in TABLE_DIRS for rel in table_files(manifest, table)}
+
+
+def recorded_digests(manifest: dict[str, Any]) -> dict[str, FileDigest]:
+    """Size and sha256 the manifest records per committed file (files without one are absent:
+    a store written before checksums were recorded)."""
+    listed = committed_files(manifest)
+    out = {}
+    for rel, entry in (manifest.get(FILES_KEY) or {}).items():
+        digest = FileDigest.from_json(entry)
+        if digest is not None and rel in listed:
+            out[rel] = digest
+    return out
 
 
 def fsync_path(path: Path) -> None:

@@ -9,10 +9,14 @@ A transaction
 1. takes the store's write lock (:mod:`mpvbench.store._lock`);
 2. finishes the clean-up of any earlier transaction that was interrupted (see below);
 3. writes its journal ``.txn/<txid>.json`` and flushes it, before it writes any data file;
-4. writes new files only under names that start with its id ``<txid>``;
+4. writes new files only under names that start with its id ``<txid>``, each through a
+   :class:`~mpvbench.store._integrity.HashingSink` that computes the file's sha256 as it is
+   written (:meth:`Transaction.new_sink`, :meth:`Transaction.append`; a file written elsewhere,
+   by an ingest worker, is registered with its digest through :meth:`Transaction.add_file`);
 5. on :meth:`Transaction.commit`: flushes every new file and folder, notes in the journal the
-   committed files it will drop (a ``replace``), replaces ``manifest.json`` in one rename,
-   rewrites the catalog, deletes the dropped files and finally its journal.
+   committed files it will drop (a ``replace``), replaces ``manifest.json`` in one rename (the
+   manifest lists every committed file with its size and sha256), rewrites the catalog, deletes
+   the dropped files and finally its journal.
 
 A crash before the manifest's rename leaves the store as before, one after it the store as after.
 Either way the journal survives, and the next transaction deletes exactly the files it can prove
@@ -38,16 +42,19 @@ from mpvbench import _schema
 from mpvbench._faults import checkpoint
 from mpvbench.errors import StoreError
 from mpvbench.store._files import (
+    FILES_KEY,
     JOURNAL_DIR,
     MANIFEST,
     TABLE_DIRS,
     committed_files,
     fsync_path,
     read_manifest,
+    recorded_digests,
     table_files,
     write_json_atomic,
     write_manifest,
 )
+from mpvbench.store._integrity import FileDigest, HashingSink, hash_file, quick_check
 from mpvbench.store._lock import StoreLock
 from mpvbench.store._views import write_catalog
 
@@ -57,6 +64,9 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 PARQUET_OPTIONS = {"compression": "lz4"}
+#: How the catalog's views name the files (recorded in the manifest; a store whose catalog was
+#: written with absolute paths gets a new one at its next write)
+CATALOG_PATHS = "relative"
 
 
 def new_txid() -> str:
@@ -116,6 +126,7 @@ def recover(root: Path, manifest: dict[str, Any]) -> list[str]:
         journals
         or not catalog.exists()
         or catalog.stat().st_mtime < (root / MANIFEST).stat().st_mtime
+        or manifest.get("catalog_paths") != CATALOG_PATHS  # written with absolute paths
     ):
         write_catalog(root, manifest)  # a crash after the last commit left it stale
     return removed
@@ -158,6 +169,11 @@ class Transaction:
         self.purpose = purpose
         self._lock = StoreLock(self.root, timeout=lock_timeout, purpose=purpose, on_wait=on_wait)
         self._new: dict[str, list[str]] = {t: [] for t in TABLE_DIRS}
+        self._sinks: dict[str, HashingSink] = {}
+        self._digests: dict[str, FileDigest] = {}
+        #: new files whose checksum had to be computed at commit by reading them (registered
+        #: without a digest); the project's own writers never need it
+        self.hashed_at_commit: list[str] = []
         self._replace: set[str] = set()
         self._meta: dict[str, Any] = {}
         self._counter = 0
@@ -227,7 +243,9 @@ class Transaction:
     def new_file(self, table: str, folder: str | None = None) -> Path:
         """A fresh path for a file of ``table`` that the caller writes; registered at once.
 
-        The file must exist at :meth:`commit` and have the table's columns.
+        The file must exist at :meth:`commit` and have the table's columns. Its checksum is
+        computed at commit by reading it: prefer :meth:`new_sink`, which computes it while the
+        file is written.
         """
         self._check_active()
         rel = self.new_name(table, folder)
@@ -235,20 +253,51 @@ class Transaction:
         self._new[table].append(rel)
         return self.root / rel
 
-    def add_file(self, table: str, rel: str) -> None:
-        """Register a file of ``table`` written under this transaction's id (e.g. by a worker)."""
+    def new_sink(self, table: str, folder: str | None = None) -> HashingSink:
+        """A new file of ``table``, open for writing, that hashes what is written; registered.
+
+        >>> sink = tx.new_sink("quarantine")                       # doctest: +SKIP
+        >>> with pq.ParquetWriter(sink.output_stream(), schema) as writer:   # doctest: +SKIP
+        ...     writer.write_table(table)
+        >>> sink.close()                                           # doctest: +SKIP
+
+        The size and sha256 the manifest records are those of the bytes written; a sink still
+        open at :meth:`commit` is closed there.
+        """
+        path = self.new_file(table, folder)
+        rel = path.relative_to(self.root).as_posix()
+        sink = HashingSink(path)
+        self._sinks[rel] = sink
+        return sink
+
+    def add_file(self, table: str, rel: str, *, digest: FileDigest | None = None) -> None:
+        """Register a file of ``table`` written under this transaction's id (e.g. by a worker).
+
+        Parameters
+        ----------
+        digest : FileDigest, optional
+            Its size and sha256, computed while it was written (a :class:`HashingSink`'s
+            ``digest``); without one the file is hashed at commit.
+        """
         self._check_active()
         self._check_table(table)
         path = Path(rel)
         if not (path.parts and path.parts[0] == table and path.name.startswith(self.id)):
             raise StoreError(f"{rel}: not a file of this transaction in the {table!r} folder")
-        self._new[table].append(Path(rel).as_posix())
+        rel = path.as_posix()
+        self._new[table].append(rel)
+        if digest is not None:
+            self._digests[rel] = digest
 
     def discard_file(self, table: str, rel: str) -> None:
         """Remove a file this transaction wrote and forget it."""
         self._check_active()
         if rel in self._new[table]:
             self._new[table].remove(rel)
+        sink = self._sinks.pop(rel, None)
+        if sink is not None:
+            sink.close()
+        self._digests.pop(rel, None)
         if Path(rel).name.startswith(self.id):
             (self.root / rel).unlink(missing_ok=True)
 
@@ -268,10 +317,13 @@ class Transaction:
             raise StoreError(f"table {table!r}: {exc}") from exc
         if table == "systems" and self._new["systems"]:
             raise StoreError("the systems table takes one file per transaction (use replace)")
-        path = self.new_file(table)
-        pq.write_table(data, path, **PARQUET_OPTIONS)
+        sink = self.new_sink(table)
+        try:
+            pq.write_table(data, sink.output_stream(), **PARQUET_OPTIONS)
+        finally:
+            sink.close()
         checkpoint(f"{table} written")
-        return path.relative_to(self.root).as_posix()
+        return sink.path.relative_to(self.root).as_posix()
 
     def replace(self, table: str, data: pa.Table | None) -> str | None:
         """At commit, the table holds exactly ``data`` (``None``: no rows)."""
@@ -286,7 +338,7 @@ class Transaction:
 
     def set(self, key: str, value: Any) -> None:
         """Record a JSON value in the manifest (e.g. ``last_ingest``)."""
-        if key in TABLE_DIRS or key in ("format_version", "generation"):
+        if key in TABLE_DIRS or key in ("format_version", "generation", FILES_KEY, "catalog_paths"):
             raise StoreError(f"{key!r} is reserved in the manifest")
         self._meta[key] = value
 
@@ -304,11 +356,9 @@ class Transaction:
             return False
         root = self.root
         manifest = dict(self.manifest)
+        digests = self._new_digests()
         for table in TABLE_DIRS:
             new = self._new[table]
-            for rel in new:
-                if not (root / rel).is_file():
-                    raise StoreError(f"{rel}: registered with the transaction but not written")
             if table == "systems":
                 if new:
                     manifest["systems"] = new[-1]
@@ -331,6 +381,8 @@ class Transaction:
             self._write_journal(drop)
             checkpoint("journal updated")
         manifest.update(self._meta)
+        manifest[FILES_KEY] = self._recorded(manifest, digests)
+        manifest["catalog_paths"] = CATALOG_PATHS
         manifest["generation"] = int(self.manifest["generation"]) + 1
         try:
             write_manifest(root, manifest)
@@ -356,6 +408,69 @@ class Transaction:
             log.warning("%s: clean-up after the commit interrupted (%s)", root, exc)
         return True
 
+    def _new_digests(self) -> dict[str, FileDigest]:
+        """Size and sha256 of every new file: from its sink, from :meth:`add_file`, or (for a
+        file written to a bare :meth:`new_file` path) read now."""
+        out: dict[str, FileDigest] = {}
+        for rels in self._new.values():
+            for rel in rels:
+                path = self.root / rel
+                sink = self._sinks.get(rel)
+                if sink is not None:
+                    sink.close()
+                    digest = sink.digest
+                elif rel in self._digests:
+                    digest = self._digests[rel]
+                else:
+                    digest = None
+                try:
+                    size = os.stat(path).st_size
+                except FileNotFoundError:
+                    raise StoreError(
+                        f"{rel}: registered with the transaction but not written"
+                    ) from None
+                if digest is None:
+                    log.debug("%s: no checksum given when it was written; hashing it now", rel)
+                    digest = hash_file(path)
+                    self.hashed_at_commit.append(rel)
+                elif size != digest.size_bytes:
+                    raise StoreError(
+                        f"{rel}: {size} bytes on disk but {digest.size_bytes} were written; the "
+                        "file changed after it was written"
+                    )
+                out[rel] = digest
+        return out
+
+    def _recorded(
+        self, manifest: dict[str, Any], new: dict[str, FileDigest]
+    ) -> dict[str, dict[str, Any]]:
+        """The manifest's ``files`` entry: every committed file with its size and sha256.
+
+        Files of a store written before checksums were recorded get theirs now, once, unless
+        they fail the quick check (a damaged file's checksum is never recorded as if it were
+        good; ``mpvbench check`` names it).
+        """
+        old = recorded_digests(self.manifest)
+        out: dict[str, dict[str, Any]] = {}
+        migrated = 0
+        for rel in sorted(committed_files(manifest)):
+            digest = new.get(rel) or old.get(rel)
+            if digest is None:
+                path = self.root / rel
+                if quick_check(path, None) is not None:
+                    log.warning("%s: damaged; its checksum is not recorded", rel)
+                    continue
+                digest = hash_file(path)
+                migrated += 1
+            out[rel] = digest.to_json()
+        if migrated:
+            log.info(
+                "%s: recorded the checksums of %d files written before checksums were kept",
+                self.root,
+                migrated,
+            )
+        return out
+
     def _finish(self, drop: list[str]) -> None:
         root = self.root
         for rel in drop:
@@ -367,6 +482,10 @@ class Transaction:
 
     def abort(self) -> None:
         """Forget every change and remove the files this transaction wrote."""
+        for sink in self._sinks.values():
+            sink.close()
+        self._sinks.clear()
+        self._digests.clear()
         for path in _staged_by(self.root, self.id):
             path.unlink(missing_ok=True)
         for rels in self._new.values():

@@ -58,15 +58,19 @@ def _columns_present(files: Sequence[str]) -> set[str] | None:
     return present
 
 
-def view_sql(name: str, files: Sequence[str]) -> str:
-    """``CREATE VIEW`` statement of one table over the given Parquet files (absolute paths)."""
+def view_sql(name: str, files: Sequence[str], *, listed: Sequence[str] | None = None) -> str:
+    """``CREATE VIEW`` statement of one table over the given Parquet files (absolute paths).
+
+    ``listed``: the paths as the view names them (default ``files``), e.g. relative to the
+    store for the catalog file.
+    """
     schema = VIEWS[name]
     if not files:
         cols = ", ".join(
             f"CAST(NULL AS {_DUCK_TYPES[f.type]}) AS {quote_ident(f.name)}" for f in schema
         )
         return f"CREATE OR REPLACE VIEW {name} AS SELECT {cols} WHERE false"
-    listing = ", ".join(sql_str(f) for f in files)
+    listing = ", ".join(sql_str(f) for f in (files if listed is None else listed))
     present = _columns_present(files)
     cols = ", ".join(
         quote_ident(f.name)
@@ -80,11 +84,17 @@ def view_sql(name: str, files: Sequence[str]) -> str:
     )
 
 
-def create_views(con: Any, root: Path, manifest: dict[str, Any]) -> None:
-    """Create every view of the store on a DuckDB connection."""
+def create_views(con: Any, root: Path, manifest: dict[str, Any], *, relative: bool = False) -> None:
+    """Create every view of the store on a DuckDB connection.
+
+    ``relative``: the views name the files relative to the store folder (for the catalog file,
+    which must read the files of the folder it is in, wherever that folder is moved or
+    mounted); the connection's ``file_search_path`` must then be the store folder.
+    """
     for name in VIEWS:
-        files = [str((root / rel).resolve()) for rel in table_files(manifest, name)]
-        con.execute(view_sql(name, files))
+        rels = table_files(manifest, name)
+        files = [str((root / rel).resolve()) for rel in rels]
+        con.execute(view_sql(name, files, listed=rels if relative else None))
 
 
 def write_catalog(root: Path, manifest: dict[str, Any]) -> None:
@@ -92,6 +102,10 @@ def write_catalog(root: Path, manifest: dict[str, Any]) -> None:
 
     The catalog is derived from the manifest and replaced atomically; the Python API does not
     need it (it builds the same views in memory), it is there for the ``duckdb`` command line.
+    Its views name the files relative to the store folder, so a copied, moved or mounted store
+    reads its own files: DuckDB resolves them against its working directory (``cd store &&
+    duckdb catalog.duckdb``) or its ``file_search_path`` (``duckdb -cmd "SET file_search_path =
+    'store'" store/catalog.duckdb``), never against the folder the store was written in.
     """
     import duckdb
 
@@ -100,7 +114,8 @@ def write_catalog(root: Path, manifest: dict[str, Any]) -> None:
         stale.unlink(missing_ok=True)
     con = duckdb.connect(str(tmp))
     try:
-        create_views(con, root, manifest)
+        con.execute(f"SET file_search_path = {sql_str(str(root.resolve()))}")
+        create_views(con, root, manifest, relative=True)
         con.execute("CHECKPOINT")
     finally:
         con.close()
