@@ -30,11 +30,13 @@ import pvlib
 from pvanalytics.quality.gaps import stale_values_round
 
 from mpvbench.errors import ConfigError
+from mpvbench.validate._kinds import check_threshold
 
 logger = logging.getLogger(__name__)
 
 __all__ = [
     "CHECKS",
+    "THRESHOLD_KINDS",
     "Thresholds",
     "SystemInfo",
     "SunData",
@@ -200,8 +202,11 @@ class Thresholds:
         return cls().updated(values, where=where)
 
     def updated(self, values: dict[str, Any], *, where: str = "config") -> Thresholds:
-        """A copy with ``values`` overriding; unknown names or non-numbers are a ConfigError."""
+        """A copy with ``values`` overriding; an unknown name, or a value outside the range of
+        the threshold's kind (:data:`THRESHOLD_KINDS`), is a ConfigError naming it."""
         fields = {f.name: f for f in dataclasses.fields(self)}
+        if not isinstance(values, dict):
+            raise ConfigError(f"{where}: validate thresholds must be a table of name = number")
         changes = {}
         for name, value in values.items():
             if name not in fields:
@@ -209,13 +214,59 @@ class Thresholds:
                     f"{where}: unknown validate threshold {name!r}; known: "
                     + ", ".join(sorted(fields))
                 )
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"{where}: validate threshold {name} must be a number")
-            changes[name] = int(value) if fields[name].type == "int" else float(value)
+            changes[name] = check_threshold(
+                name,
+                value,
+                THRESHOLD_KINDS.get(name),
+                integer=fields[name].type == "int",
+                where=where,
+            )
         return dataclasses.replace(self, **changes)
 
     def as_dict(self) -> dict[str, float]:
         return dataclasses.asdict(self)
+
+
+#: The kind of every threshold: which values it may take (see :mod:`mpvbench.validate._kinds`;
+#: a new threshold declares its kind by a line here).
+THRESHOLD_KINDS: dict[str, str] = {
+    "daylight_min_elevation_deg": "elevation",
+    "night_max_elevation_deg": "elevation",
+    "outage_min_clearsky_ghi": "irradiance",
+    "outage_max_p_w": "power",
+    "outage_min_duration_s": "duration",
+    "outage_min_duration_site_s": "duration",
+    "site_producing_share": "share",
+    "production_min_p_w": "power",
+    "commissioning_min_s": "duration",
+    "sensor_zero_min_run": "count",
+    "sensor_site_max_diff_k": "kelvin",
+    "stuck_min_duration_s": "duration",
+    "stuck_min_readings": "count",
+    "stuck_min_p_w": "power",
+    "stuck_decimals": "decimals",
+    "spike_rating_factor": "factor",
+    "spike_jump_share": "share",
+    "spike_half_window": "count",
+    "negative_min_p_w": "power",
+    "night_min_p_w": "power",
+    "duplicate_max_step_share": "share",
+    "irregular_max_phase_share": "share",
+    "irregular_free_running_share": "share",
+    "irregular_native_share": "share",
+    "dst_tolerance_steps": "steps",
+    "clock_jump_tolerance_steps": "steps",
+    "clock_jump_max_s": "duration",
+    "clock_jump_min_gain": "gain",
+    "orientation_max_days": "count",
+    "orientation_max_roughness": "factor",
+    "orientation_azimuth_tol_deg": "angle",
+    "orientation_tilt_tol_deg": "angle",
+    "orientation_min_error_ratio": "factor",
+    "rating_max_factor": "factor",
+    "rating_max_dc_factor": "factor",
+    "rating_peak_percentile": "percentile",
+}
 
 
 @dataclass(frozen=True)

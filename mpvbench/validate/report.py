@@ -32,6 +32,8 @@ def format_table(report: ValidationReport) -> str:
             out.append(f"  error: {e['message']}")
     else:
         out.append("schemas: ok")
+    for line in report.repaired:
+        out.append(f"repaired: {line}")
     out.append("")
     if report.skipped:
         out.append(report.skipped)

@@ -32,11 +32,6 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from mpvbench import _schema
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 from mpvbench.errors import ConfigError, StoreError
 from mpvbench.validate import checks as C
 from mpvbench.validate.schemas import SCHEMAS, Failure, arrow_to_pandas, validate_frame
@@ -80,6 +75,8 @@ class ValidationReport:
         Whether flags and validations were written to the store.
     skipped : str or None
         Why the quality checks did not run (schema errors in readings or systems).
+    repaired : list of str
+        Damaged files of the flags and validations tables that this validation replaced.
     """
 
     validation_id: str
@@ -91,6 +88,7 @@ class ValidationReport:
     thresholds: dict = field(default_factory=dict)
     written: bool = False
     skipped: str | None = None
+    repaired: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -107,6 +105,7 @@ class ValidationReport:
             "n_flags": 0 if self.flags is None else len(self.flags),
             "written": self.written,
             "skipped": self.skipped,
+            "repaired": self.repaired,
             "thresholds": self.thresholds,
         }
 
@@ -118,26 +117,37 @@ def load_config(path: str | os.PathLike | None) -> tuple[dict, dict[str, dict]]:
     """Threshold overrides from a TOML file: ``[validate]`` and ``[systems.<id>.validate]``.
 
     A ``systems.toml`` works as it is. Returns (global overrides, per-system overrides).
+
+    The file must be a regular file of at most
+    :data:`~mpvbench._config_file.MAX_CONFIG_BYTES` (a FIFO or a device is refused before it is
+    read); every threshold must be a number within the range of its kind
+    (:data:`mpvbench.validate.checks.THRESHOLD_KINDS`). Anything else is a ConfigError naming
+    the file and the key, raised before the store is read.
     """
     if path is None:
         return {}, {}
+    from mpvbench._config_file import read_toml
+
     p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{p}: no such config file") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    doc = read_toml(p, what="config file")
     glob = doc.get("validate", {})
     if not isinstance(glob, dict):
-        raise ConfigError(f"{p}: [validate] must be a table")
+        raise ConfigError(f"{p}: [validate] must be a table of threshold = number")
+    systems = doc.get("systems", {})
+    if not isinstance(systems, dict):
+        raise ConfigError(
+            f"{p}: 'systems' must be a table of [systems.<id>] tables, not a "
+            f"{type(systems).__name__}"
+        )
     per = {}
-    for sid, entry in (doc.get("systems") or {}).items():
-        if isinstance(entry, dict) and "validate" in entry:
+    for sid, entry in systems.items():
+        if not isinstance(entry, dict):
+            raise ConfigError(f"{p}: [systems.{sid}] must be a table")
+        if "validate" in entry:
             if not isinstance(entry["validate"], dict):
                 raise ConfigError(f"{p}: [systems.{sid}.validate] must be a table")
             per[str(sid)] = entry["validate"]
-    C.Thresholds.from_mapping(glob, where=str(p))  # fail early on unknown keys
+    C.Thresholds.from_mapping(glob, where=f"{p} [validate]")  # fail early, before the store
     for sid, values in per.items():
         C.Thresholds.from_mapping(values, where=f"{p} [systems.{sid}.validate]")
     return glob, per
@@ -154,13 +164,22 @@ def _arrow_type_ok(actual: pa.DataType, expected: pa.DataType) -> bool:
     return actual == expected
 
 
-def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tuple[list, dict]:
+def check_schemas(
+    store,
+    *,
+    progress: Callable[[str], None] | None = None,
+    skip: frozenset[str] = frozenset(),
+) -> tuple[list, dict]:
     """Schema checks of every committed file of every table (lazy: every failure reported).
 
-    Each file's Arrow schema is compared with :data:`mpvbench._schema.TABLES` (column names
-    and types), then its rows are validated with the table's pandera schema in batches of
+    Each file is first checked against the size and sha256 the manifest records for it (a
+    damaged file is reported with the command that repairs it, and not read further); its
+    Arrow schema is compared with :data:`mpvbench._schema.TABLES` (column names and types),
+    then its rows are validated with the table's pandera schema in batches of
     :data:`SCHEMA_BATCH_ROWS`; keys that must be unique across files (readings: system and
     time) are checked across files by :func:`validate_store`, one system at a time.
+    ``skip``: files (relative to the store) not checked, e.g. damaged flags that this
+    validation replaces.
 
     Returns
     -------
@@ -168,9 +187,12 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
         ``errors``: one dict per failure (table, file, column, check, n_rows, rows, values,
         message); ``tables``: per table the files and rows checked.
     """
+    from mpvbench.store._integrity import full_check, repair_command
+
     errors: list[dict] = []
     tables: dict[str, dict] = {}
     manifest = store.manifest
+    digests = store.digests()
     for table, expected in _schema.TABLES.items():
         if table != "systems" and table not in manifest:
             continue
@@ -183,12 +205,18 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
                 continue
             seen.add(path)
             rel = path.relative_to(store.path.resolve()).as_posix()
+            if rel in skip:
+                continue
             if progress:
                 progress(rel)
-            try:
-                pf = pq.ParquetFile(path)
-            except Exception as exc:  # noqa: BLE001 - any unreadable file is a finding
-                errors.append(_error(table, rel, "*", "readable", 1, (), (str(exc),)))
+            damage = full_check(path, digests.get(rel))
+            if damage is None:
+                try:
+                    pf = pq.ParquetFile(path)
+                except Exception as exc:  # noqa: BLE001 - any unreadable file is a finding
+                    damage = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            if damage is not None:
+                errors.append(_damaged(table, rel, damage, repair_command(table, store.path)))
                 continue
             actual = pf.schema_arrow
             problems = False
@@ -215,14 +243,18 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
                 continue
             offset = 0
             present = [n for n in expected.names if n in actual.names]
-            for batch in pf.iter_batches(batch_size=SCHEMA_BATCH_ROWS, columns=present):
-                part = pa.Table.from_batches([batch])
-                for f in absent:
-                    part = part.append_column(f, pa.nulls(part.num_rows, f.type))
-                frame = arrow_to_pandas(part.select(expected.names))
-                for fail in validate_frame(table, frame, schema=SCHEMAS[table]):
-                    errors.append(_from_failure(fail, rel, offset))
-                offset += batch.num_rows
+            try:
+                for batch in pf.iter_batches(batch_size=SCHEMA_BATCH_ROWS, columns=present):
+                    part = pa.Table.from_batches([batch])
+                    for f in absent:
+                        part = part.append_column(f, pa.nulls(part.num_rows, f.type))
+                    frame = arrow_to_pandas(part.select(expected.names))
+                    for fail in validate_frame(table, frame, schema=SCHEMAS[table]):
+                        errors.append(_from_failure(fail, rel, offset))
+                    offset += batch.num_rows
+            except (pa.ArrowException, OSError) as exc:  # a page that does not decode
+                reason = f"cannot be decoded after row {offset} ({str(exc).splitlines()[0]})"
+                errors.append(_damaged(table, rel, reason, repair_command(table, store.path)))
             info["rows"] += offset
             pa.default_memory_pool().release_unused()  # the pool keeps freed batches otherwise
     return errors, tables
@@ -240,6 +272,13 @@ def _error(table, file, column, check, n_rows, rows, values) -> dict:
         "values": list(values),
         "message": fail.describe(file),
     }
+
+
+def _damaged(table: str, file: str, problem: str, repair: str) -> dict:
+    """A schema error for a file that is damaged (its bytes, not its rows, are wrong)."""
+    error = _error(table, file, "*", "intact", 1, (), (problem,))
+    error["message"] = f"table {table}: {file} is damaged: {problem}; {repair}"
+    return error
 
 
 def _from_failure(fail: Failure, file: str, offset: int) -> dict:
@@ -564,7 +603,16 @@ def validate_store(
     base = C.Thresholds.from_mapping(glob, where="thresholds")
     report = ValidationReport(vid, started, thresholds=base.as_dict())
 
-    report.schema_errors, report.tables = check_schemas(store, progress=progress)
+    from mpvbench.store import INGEST_TABLES
+
+    # size and footer of each file (the columns are the schema checks' to report in detail)
+    store.require_intact(INGEST_TABLES, command="validate", schemas=False)
+    # damaged files of the tables this validation rewrites are replaced, not reported
+    own_damage = [p for p in store.verify(OWN_TABLES, full=True) if p.kind != "unrecorded"]
+    for problem in own_damage:
+        report.repaired.append(f"{problem.rel}: {problem.problem}; replaced by this validation")
+    skip = frozenset(p.rel for p in own_damage)
+    report.schema_errors, report.tables = check_schemas(store, progress=progress, skip=skip)
     broken = sorted({e["table"] for e in report.schema_errors} & {"readings", "systems"})
     if broken:
         # checks over tables that fail their schema would report the damage as data quality
@@ -572,6 +620,8 @@ def validate_store(
             f"quality checks not run: the {' and '.join(broken)} table(s) fail their schema"
         )
         report.flags = pd.DataFrame(columns=_schema.FLAGS.names)
+        if write:  # the failed run is recorded (profiles refuses such a store), flags kept
+            _write(store, None, pd.DataFrame(_schema_rows(report, vid, started)), None, skip)
         return report
 
     systems = store.systems()
@@ -673,25 +723,7 @@ def validate_store(
         report.systems[sid] = entry
         del readings, masks
         _release_memory()  # one system's arrays are gone before the next one's are made
-    for table, tinfo in report.tables.items():
-        errs = [e for e in report.schema_errors if e["table"] == table]
-        val_rows.append(
-            {
-                "validation_id": vid,
-                "started_at": started,
-                "system_id": None,
-                "check": f"schema:{table}",
-                "severity": "error",
-                "n_readings": int(tinfo["rows"]),
-                "n_flagged": int(min(sum(e["n_rows"] for e in errs), tinfo["rows"])),
-                "share_flagged": 0.0,
-                "n_periods": 0,
-                "thresholds": None,
-                "detail": "; ".join(e["message"] for e in errs[:5]) or "ok",
-            }
-        )
-        row = val_rows[-1]
-        row["share_flagged"] = row["n_flagged"] / row["n_readings"] if row["n_readings"] else 0.0
+    val_rows.extend(_schema_rows(report, vid, started))
     frames = [f for f in flag_frames if len(f)]
     flags = (
         pd.concat(frames, ignore_index=True)
@@ -701,11 +733,43 @@ def validate_store(
     report.flags = flags
     if write:
         if report.schema_errors:
-            logger.warning("schema errors: flags and validations not written")
+            # the failed run is recorded (profiles refuses such a store); the flags are kept
+            logger.warning("schema errors: flags not written, the failed validation recorded")
+            rows = [r for r in val_rows if str(r["check"]).startswith("schema:")]
+            _write(store, None, pd.DataFrame(rows), None, skip)
         else:
-            _write(store, flags, pd.DataFrame(val_rows), targets if system_ids else None)
+            _write(store, flags, pd.DataFrame(val_rows), targets if system_ids else None, skip)
             report.written = True
     return report
+
+
+#: Tables that a validation writes: a damaged file of theirs is replaced, not an error.
+OWN_TABLES = ("flags", "validations")
+
+
+def _schema_rows(report: ValidationReport, vid: str, started: pd.Timestamp) -> list[dict]:
+    """One ``validations`` row per table: ``schema:<table>``, its failures (``ok`` if none)."""
+    rows = []
+    for table, tinfo in report.tables.items():
+        errs = [e for e in report.schema_errors if e["table"] == table]
+        n_rows = int(tinfo["rows"])
+        n_flagged = int(min(sum(e["n_rows"] for e in errs), max(n_rows, 1 if errs else 0)))
+        rows.append(
+            {
+                "validation_id": vid,
+                "started_at": started,
+                "system_id": None,
+                "check": f"schema:{table}",
+                "severity": "error",
+                "n_readings": n_rows,
+                "n_flagged": n_flagged,
+                "share_flagged": n_flagged / n_rows if n_rows else (1.0 if errs else 0.0),
+                "n_periods": 0,
+                "thresholds": None,
+                "detail": "; ".join(e["message"] for e in errs[:5]) or "ok",
+            }
+        )
+    return rows
 
 
 def _to_table(frame: pd.DataFrame, schema: pa.Schema) -> pa.Table:
@@ -713,19 +777,49 @@ def _to_table(frame: pd.DataFrame, schema: pa.Schema) -> pa.Table:
     return pa.Table.from_pandas(frame, schema=schema, preserve_index=False)
 
 
-def _write(store, flags: pd.DataFrame, validations: pd.DataFrame, only: list | None) -> None:
-    """Replace the flags (of ``only`` systems, or all) and append the validation rows."""
+def _write(
+    store,
+    flags: pd.DataFrame | None,
+    validations: pd.DataFrame,
+    only: list | None,
+    damaged: frozenset[str] = frozenset(),
+) -> None:
+    """Replace the flags (of ``only`` systems, or all; ``None``: keep them) and append the
+    validation rows. ``damaged``: files of the flags and validations tables that cannot be
+    read; the validations table is then rewritten from its readable files."""
     if not hasattr(store, "transaction"):
         raise StoreError("this store has no transaction API; cannot write flags")
     with store.transaction(lock_timeout=600.0) as tx:
-        if only is not None:
-            old = store.table("flags") if "flags" in store.manifest else None
-            if old is not None and len(old):
-                kept = old[~old["system_id"].isin(only)]
-                flags = pd.concat([kept, flags], ignore_index=True) if len(kept) else flags
-        flags = flags.sort_values(["system_id", "check", "start"], kind="stable")
-        tx.replace("flags", _to_table(flags, _schema.FLAGS))
-        tx.append("validations", _to_table(validations, _schema.VALIDATIONS))
+        if flags is not None:
+            if only is not None:
+                if damaged & set(tx.manifest.get("flags") or []):
+                    raise StoreError(
+                        f"{store.path}: a file of the flags table is damaged; validate every "
+                        "system (without --system) to rewrite the flags"
+                    )
+                old = store.table("flags") if "flags" in store.manifest else None
+                if old is not None and len(old):
+                    kept = old[~old["system_id"].isin(only)]
+                    flags = pd.concat([kept, flags], ignore_index=True) if len(kept) else flags
+            flags = flags.sort_values(["system_id", "check", "start"], kind="stable")
+            tx.replace("flags", _to_table(flags, _schema.FLAGS))
+        new = _to_table(validations, _schema.VALIDATIONS)
+        lost = damaged & set(tx.manifest.get("validations") or [])
+        if lost:
+            kept = [
+                pq.read_table(store.path / rel, schema=_schema.VALIDATIONS)
+                for rel in tx.manifest.get("validations") or []
+                if rel not in lost
+            ]
+            logger.warning(
+                "%s: %d damaged file(s) of the validations table dropped (the history of "
+                "earlier validations they held is lost)",
+                store.path,
+                len(lost),
+            )
+            tx.replace("validations", pa.concat_tables([*kept, new]))
+        else:
+            tx.append("validations", new)
         tx.commit()
 
 

@@ -24,3 +24,17 @@ def sample_store(tmp_path_factory):
     ingest(raw, store=store, progress=False)
     key = json.loads((raw / "answer_key.json").read_text())
     return store, key, raw
+
+
+def record_rewrite(store, path) -> None:
+    """Record a committed file's new bytes in the manifest (size and sha256), as if the store
+    itself had written them: a writer's bug that let bad rows in, not damage on disk (damage,
+    a file changed after its commit, is refused before any schema is checked)."""
+    import hashlib
+
+    manifest_path = store.path / "manifest.json"
+    manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+    rel = path.relative_to(store.path.resolve()).as_posix()
+    data = path.read_bytes()
+    manifest["files"][rel] = {"size_bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    manifest_path.write_text(json.dumps(manifest), encoding="utf-8")

@@ -13,6 +13,7 @@ from click.testing import CliRunner
 
 import mpvbench
 from mpvbench.cli import cli
+from tests.validate.conftest import record_rewrite
 
 
 def _run(*args):
@@ -80,6 +81,7 @@ def test_planted_schema_violation_exits_1_naming_table_column_rows(store_copy):
     i = table.schema.get_field_index("temp_c")
     table = table.set_column(i, table.schema.field(i), pa.array(temp))
     pq.write_table(table, path)
+    record_rewrite(store, path)
     result = _run("--store", str(store.path))
     assert result.exit_code == 1
     rel = path.relative_to(store.path.resolve()).as_posix()
@@ -101,6 +103,7 @@ def test_a_file_with_a_wrong_column_type(store_copy):
     i = table.schema.get_field_index("tilt_deg")
     text = pa.array([str(v) for v in table.column("tilt_deg").to_pylist()])
     pq.write_table(table.set_column(i, "tilt_deg", text), path)
+    record_rewrite(store, path)
     result = _run("--store", str(store.path), "--json")
     assert result.exit_code == 1
     errors = json.loads(result.stdout)["schema"]["errors"]
