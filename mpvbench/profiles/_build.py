@@ -13,6 +13,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from mpvbench import __version__, _schema
 from mpvbench.errors import ConfigError, StoreError
@@ -643,13 +644,19 @@ def build_profiles(
     chunk_days: int = CHUNK_DAYS,
     lock_timeout: float = 600.0,
     progress: bool = False,
+    ignore_validation: bool = False,
 ) -> ProfileBuild:
     """Build the profiles of a store and write them to its ``profiles`` table.
 
     Readings are read one system and ``chunk_days`` at a time; flagged readings (the ``flags``
     table, :data:`INVALIDATING_CHECKS`) are gaps. The table is replaced in one transaction of
-    the store; a build whose inputs and options are those of the profiles already stored
-    writes nothing (idempotent).
+    the store; a build whose result is the table already stored, row for row, writes nothing
+    (idempotent; a stored table that was damaged or altered is rebuilt).
+
+    A store whose last validation failed its schema, or whose readings changed after they were
+    last validated, is refused (its flags would not describe its readings): run
+    ``mpvbench validate`` first. A store never validated is built from the readings alone, as
+    the notes say.
 
     Parameters
     ----------
@@ -667,17 +674,23 @@ def build_profiles(
         Seconds to wait for the store's write lock.
     progress : bool
         Show a progress bar over systems.
+    ignore_validation : bool
+        Build even when the last validation failed or is older than the readings (announced
+        in the notes).
 
     Raises
     ------
     ConfigError
         Bad options, or a store without readings.
+    StoreError
+        A damaged input file, or the validation state above.
     """
     if fill not in ("pvlib", "none"):
         raise ConfigError(f"fill: must be 'pvlib' or 'none', got {fill!r}")
     if isinstance(chunk_days, bool) or not isinstance(chunk_days, int) or chunk_days < 1:
         raise ConfigError(f"chunk_days: must be an integer >= 1, got {chunk_days!r}")
     res_s = parse_resolution(resolution)
+    store.require_intact(INPUT_TABLES, command="profiles")  # size and footer of each file
     systems = store.systems()
     present = store.sql("SELECT DISTINCT system_id FROM readings ORDER BY 1")["system_id"]
     present = [str(s) for s in present]
@@ -690,6 +703,15 @@ def build_profiles(
     if not present:
         raise ConfigError(f"the store {store.path} has no readings: run `mpvbench ingest` first")
     notes: list[str] = []
+    problem = validation_problem(store, present)
+    if problem is not None:
+        if not ignore_validation:
+            raise StoreError(
+                f"{store.path}: {problem}; run `mpvbench validate --store {store.path}` first "
+                "(or build anyway with --ignore-validation)"
+            )
+        notes.append(f"{problem}: built anyway (--ignore-validation)")
+        log.warning("%s: %s: profiles built anyway", store.path, problem)
     flags = _store_flags(store, notes)
     profile_id = _profile_id(store, res_s, fill, system_ids)
     rows = _system_rows(systems)
@@ -726,10 +748,10 @@ def build_profiles(
     n_flags = 0 if flags is None else int(flags["check"].isin(INVALIDATING_CHECKS).sum())
     summary = _summary(profiles, intervals)
     build = ProfileBuild(profile_id, res_s, fill, summary, notes, n_flags)
-    if _stored_profile_ids(store) == {profile_id}:
-        return build
     profiles["profile_id"] = profile_id
     table = pa.Table.from_pandas(profiles, schema=_schema.PROFILES, preserve_index=False)
+    if _stored_profiles_equal(store, table):
+        return build
     with store.transaction(lock_timeout=lock_timeout) as tx:
         tx.replace("profiles", table)
         tx.commit()
@@ -737,9 +759,83 @@ def build_profiles(
     return build
 
 
-def _stored_profile_ids(store) -> set[str]:
+#: Tables a profile build reads (checked for size and footer when it starts).
+INPUT_TABLES = ("readings", "systems", "flags", "ingests", "validations")
+
+
+def _stored_profiles_equal(store, table: pa.Table) -> bool:
+    """Whether the store's profiles table holds exactly ``table`` (same schema, same rows).
+
+    Decided from the content, not from the build's id: a stored file that was damaged,
+    rewritten or altered (a column rewritten as strings) does not pass as unchanged.
+    """
+    files = store.files("profiles")
+    if not files or any(p.kind != "unrecorded" for p in store.verify(["profiles"], full=True)):
+        return False
     try:
-        ids = store.sql("SELECT DISTINCT profile_id FROM profiles")
+        parts = []
+        for path in files:
+            part = pq.read_table(path)
+            if part.schema.remove_metadata() != _schema.PROFILES:
+                return False
+            parts.append(part.replace_schema_metadata(None))
+        stored = pa.concat_tables(parts) if len(parts) > 1 else parts[0]
+    except (pa.ArrowException, OSError, ValueError):
+        return False
+    return stored.num_rows == table.num_rows and stored.equals(table.replace_schema_metadata(None))
+
+
+def validation_problem(store, system_ids: Sequence[str]) -> str | None:
+    """Why the store's flags may not describe its readings, or None.
+
+    The last validation (the newest ``validation_id`` of the ``validations`` table) must have
+    passed the schema of every table but ``profiles`` (which a build replaces), and each of
+    ``system_ids`` must have been validated after the last ingest that added readings of it.
+    None as well for a store never validated (the build then says that it has no flags).
+    """
+    try:
+        runs = store.sql(
+            "SELECT validation_id, max(started_at) AS started_at FROM validations "
+            "GROUP BY 1 ORDER BY 2 DESC LIMIT 1"
+        )
     except StoreError:
-        return set()
-    return {str(x) for x in ids["profile_id"]}
+        return None
+    if runs.empty:
+        return None
+    last = str(runs["validation_id"].iloc[0])
+    failed = store.sql(
+        'SELECT "check", detail FROM validations WHERE validation_id = ? '
+        "AND \"check\" LIKE 'schema:%' AND \"check\" <> 'schema:profiles' AND n_flagged > 0 "
+        "ORDER BY 1",
+        [last],
+    )
+    if len(failed):
+        tables = ", ".join(c.removeprefix("schema:") for c in failed["check"])
+        detail = str(failed["detail"].iloc[0] or "")[:300]
+        return f"the last validation ({last}) failed the schema of {tables} ({detail})"
+    stale = store.sql(
+        """
+        WITH r AS (SELECT DISTINCT system_id, ingest_id FROM readings),
+             i AS (SELECT r.system_id, max(g.started_at) AS ingested
+                   FROM r JOIN ingests g USING (ingest_id) GROUP BY 1),
+             v AS (SELECT system_id, max(started_at) AS validated FROM validations
+                   WHERE system_id IS NOT NULL GROUP BY 1)
+        SELECT i.system_id, i.ingested, v.validated FROM i LEFT JOIN v USING (system_id)
+        WHERE v.validated IS NULL OR v.validated < i.ingested
+        ORDER BY 1
+        """
+    )
+    stale = stale[stale["system_id"].isin(list(system_ids))]
+    never = stale[stale["validated"].isna()]
+    if len(never):
+        ids = ", ".join(str(s) for s in never["system_id"][:5])
+        more = f" and {len(never) - 5} more" if len(never) > 5 else ""
+        return f"the readings of {ids}{more} were never validated (the store's other systems were)"
+    if len(stale):
+        ids = ", ".join(str(s) for s in stale["system_id"][:5])
+        more = f" and {len(stale) - 5} more" if len(stale) > 5 else ""
+        return (
+            f"the readings of {ids}{more} changed after the last validation (ingested "
+            f"{pd.Timestamp(stale['ingested'].max()):%Y-%m-%d %H:%M:%S} UTC)"
+        )
+    return None

@@ -34,18 +34,27 @@ from mpvbench.store.cli import store_option
 )
 @click.option("--system", "system_ids", multiple=True, help="Only this system (repeatable).")
 @click.option(
+    "--ignore-validation",
+    is_flag=True,
+    help="Build even when the last validation failed its schema or is older than the readings.",
+)
+@click.option(
     "--lock-timeout",
     type=float,
     default=600.0,
     show_default=True,
     help="Seconds to wait for another writer of the store.",
 )
-def profiles_command(store_path, resolution, fill, export_path, system_ids, lock_timeout):
+def profiles_command(
+    store_path, resolution, fill, export_path, system_ids, ignore_validation, lock_timeout
+):
     """Build 15-minute, gap-filled generation profiles into the store.
 
     Readings flagged by `mpvbench validate` (outage, stuck, spike, ...) are treated as gaps.
     Every value records its source (measured, interpolated, modelled, missing) and, for a
     fill, the flag or gap that caused it. Running it again on the same store changes nothing.
+    A store whose last validation failed its schema, or whose readings changed since they were
+    validated, is refused: run `mpvbench validate` first (or pass --ignore-validation).
 
     \b
     Examples:
@@ -72,6 +81,7 @@ def profiles_command(store_path, resolution, fill, export_path, system_ids, lock
         system_ids=list(system_ids) or None,
         lock_timeout=lock_timeout,
         progress=sys.stderr.isatty(),
+        ignore_validation=ignore_validation,
     )
     click.echo(str(build))
     if export_path is not None:
