@@ -85,8 +85,10 @@ def _read(path: Path, name: str, columns: list[str], scenario_ids=None) -> pd.Da
     file = path / f"{name}.parquet"
     if not file.is_file():
         return pd.DataFrame(columns=columns)
+    from mpvbench.simulate.study import read_results_table
+
     filters = [("scenario_id", "in", list(scenario_ids))] if scenario_ids is not None else None
-    return pd.read_parquet(file, columns=columns, filters=filters)
+    return read_results_table(file, columns=columns, filters=filters)
 
 
 def _label(row: pd.Series, keys: list[str]) -> str:

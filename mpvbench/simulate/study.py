@@ -356,15 +356,23 @@ def _empty_frame(schema: pa.Schema) -> pd.DataFrame:
     return schema.empty_table().to_pandas()
 
 
-def _open_store(store: Any) -> Any:
-    if store is None or not isinstance(store, (str, os.PathLike)):
-        return store
-    path = Path(store)
-    if not path.is_dir():
-        raise StoreError(f"store not found: {path}")
-    import mpvbench
+#: Tables a study reads from a store (checked for size, footer and columns when it opens).
+STORE_TABLES = ("profiles", "systems", "ingests", "releases")
 
-    return mpvbench.open_store(path)
+
+def _open_store(store: Any) -> Any:
+    if store is None:
+        return store
+    if isinstance(store, (str, os.PathLike)):
+        path = Path(store)
+        if not path.is_dir():
+            raise StoreError(f"store not found: {path}")
+        import mpvbench
+
+        store = mpvbench.open_store(path)
+    if hasattr(store, "require_intact") and store.exists:
+        store.require_intact(STORE_TABLES, command="simulate")
+    return store
 
 
 def grid_to_json(net: Any) -> str:
@@ -646,6 +654,19 @@ class StudyResult:
             con.close()
 
 
+def read_results_table(file: Path, **kwargs: Any) -> pd.DataFrame:
+    """A Parquet table of a results folder; a damaged file is an error naming it (and how to
+    write it again), never a traceback."""
+    try:
+        return pd.read_parquet(file, **kwargs)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        reason = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise MpvbenchError(
+            f"{file}: damaged, cannot be read ({reason}); run the study again into a new "
+            f"folder (`mpvbench simulate {file.parent / 'study.toml'} --out NEW_FOLDER`)"
+        ) from None
+
+
 def open_results(path: str | os.PathLike[str]) -> StudyResult:
     """Open an existing results folder written by :func:`run_study`."""
     path = Path(path)
@@ -654,11 +675,16 @@ def open_results(path: str | os.PathLike[str]) -> StudyResult:
             raise MpvbenchError(f"{path} is not a results folder: {name} is missing")
     identity = {}
     if (path / "run.json").is_file():
-        identity = json.loads((path / "run.json").read_text(encoding="utf-8"))
+        try:
+            identity = json.loads((path / "run.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError, UnicodeError) as exc:
+            raise MpvbenchError(f"{path / 'run.json'}: damaged, not JSON ({exc})") from None
+        if not isinstance(identity, dict):
+            raise MpvbenchError(f"{path / 'run.json'}: damaged, not a JSON object")
     return StudyResult(
         config=load_study(path / "study.toml"),
-        scenarios=pd.read_parquet(path / "scenarios.parquet"),
-        metrics=pd.read_parquet(path / "metrics.parquet"),
+        scenarios=read_results_table(path / "scenarios.parquet"),
+        metrics=read_results_table(path / "metrics.parquet"),
         path=path,
         identity=identity,
     )
