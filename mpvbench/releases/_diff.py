@@ -132,6 +132,7 @@ def _open(store) -> Any:
     s = store if hasattr(store, "sql") else mpvbench.open_store(store)
     if not (s.path / "manifest.json").exists():
         raise StoreError(f"{s.path}: no store here")
+    s.require_intact(("readings", "systems"), command="diff")
     return s
 
 

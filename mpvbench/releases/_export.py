@@ -145,8 +145,90 @@ class _Writer:
 def _release_of(store):
     from mpvbench.releases._match import identify_release
 
-    ingests = store.sql("SELECT DISTINCT path, sha256 FROM ingests WHERE status = 'ok'")
-    return identify_release(zip(ingests.path, ingests.sha256))
+    ingests = store.sql("SELECT DISTINCT path, sha256, format FROM ingests WHERE status = 'ok'")
+    formats = dict(zip(ingests.path, ingests.format))
+    return identify_release(zip(ingests.path, ingests.sha256), formats=formats)
+
+
+#: The file that marks a folder as a package this export wrote (with the files it wrote).
+MARKER = ".mpvbench-export.json"
+
+
+def _check_target(out: Path, store_root: Path, force: bool) -> str:
+    """What the target folder is: ``new``, ``empty``, ``package`` (an earlier export's, by its
+    marker) or ``other`` (only with ``force``); a StoreError for anything it must not be."""
+    if out.is_symlink():
+        raise StoreError(
+            f"{out}: is a symbolic link; export writes only into a real folder (give the folder "
+            "it points to, if that is where the package should go)"
+        )
+    for parent in [out, *out.parents]:
+        if parent.exists() or parent.is_symlink():
+            if not parent.is_dir():
+                raise StoreError(f"{parent}: exists and is not a folder; cannot export into {out}")
+            break
+    real, root = out.resolve(), store_root.resolve()
+    if real == root or root in real.parents:
+        raise StoreError(
+            f"{out}: is inside the store {store_root}; export into a folder of its own"
+        )
+    if not out.exists():
+        return "new"
+    entries = sorted(p.name for p in out.iterdir())
+    if not entries:
+        return "empty"
+    owned = _owned(out)
+    if owned is not None and set(entries) <= owned | {MARKER}:
+        return "package"
+    if force:
+        return "other"
+    foreign = [e for e in entries if owned is None or e not in owned | {MARKER}]
+    shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+    raise StoreError(
+        f"{out}: holds files this export did not write ({shown}); export into a new or empty "
+        "folder, or pass --force to add the package's files there (files of the same names "
+        "are replaced, nothing else is touched)"
+    )
+
+
+def _owned(out: Path) -> set[str] | None:
+    """The files an earlier export wrote into ``out`` (from its marker), or None."""
+    marker = out / MARKER
+    if marker.is_symlink() or not marker.is_file():
+        return None
+    try:
+        doc = json.loads(marker.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeError):
+        return None
+    files = doc.get("files") if isinstance(doc, dict) else None
+    if doc.get("written_by") != "mpvbench export" or not isinstance(files, list):
+        return None
+    return {f for f in files if isinstance(f, str) and "/" not in f and f not in ("", ".", "..")}
+
+
+def _publish(tmp: Path, out: Path, state: str) -> None:
+    """Move the package written in ``tmp`` to ``out`` (see :func:`_check_target`)."""
+    if state in ("new", "empty"):
+        os.replace(tmp, out)  # a rename; an empty folder is replaced
+        return
+    if state == "package":
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        os.replace(out, old)
+        os.replace(tmp, out)
+        for p in old.iterdir():
+            p.unlink()
+        old.rmdir()
+        return
+    # --force into a folder of other files: our files replace theirs by name, one by one
+    previous = _owned(out) or set()
+    written = {p.name for p in tmp.iterdir()}
+    for p in sorted(tmp.iterdir()):
+        os.replace(p, out / p.name)
+    for name in previous - written:
+        stale = out / name
+        if stale.is_file() and not stale.is_symlink():
+            stale.unlink()
+    tmp.rmdir()
 
 
 def export_datapackage(
@@ -154,6 +236,7 @@ def export_datapackage(
     out_dir: str | os.PathLike[str],
     *,
     parquet: bool = True,
+    force: bool = False,
 ) -> Path:
     """Write the store's profiles and systems as a Frictionless data package.
 
@@ -162,11 +245,17 @@ def export_datapackage(
     store : Store or path
         The store to read (only read).
     out_dir : path
-        Target folder (created). The files of an earlier export there (``datapackage.json``,
-        ``profiles``, ``readings`` and ``systems`` as CSV and Parquet) are replaced.
+        Target folder: new, empty, or holding a package an earlier export wrote (recognised by
+        its marker file ``.mpvbench-export.json``, which lists the files it wrote); that package
+        is replaced. Anything else is refused unless ``force``. The package is written into a
+        temporary folder beside it and renamed into place; a symbolic link, a folder inside
+        the store, or a path below a regular file is refused.
     parquet : bool
         Also write each resource as Parquet (listed in ``datapackage.json`` as resources
         ``<name>-parquet`` with the same Table Schema).
+    force : bool
+        Write into a folder that holds other files too: the package's files replace files of
+        the same names, nothing else there is touched.
 
     Returns
     -------
@@ -183,15 +272,35 @@ def export_datapackage(
     store = store if hasattr(store, "sql") else mpvbench.open_store(store)
     if not (store.path / "manifest.json").exists():
         raise StoreError(f"{store.path}: no store here")
+    store.require_intact(("profiles", "readings", "systems", "ingests"), command="export")
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise StoreError(f"{out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in (
-        "datapackage.json",
-        *(f"{n}.{x}" for n in _RESOURCES for x in ("csv", "parquet")),
-    ):
-        (out / stale).unlink(missing_ok=True)  # an earlier export's files, maybe of other tables
+    state = _check_target(out, store.path, force)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StoreError(f"{out.parent}: cannot create the folder ({exc.strerror})") from exc
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)  # a folder as mkdir would make it, not mkdtemp's private one
+    try:
+        target = _write_package(store, tmp, parquet)
+        files = sorted(p.name for p in tmp.iterdir())
+        marker = {"written_by": "mpvbench export", "version": __version__, "files": files}
+        (tmp / MARKER).write_text(json.dumps(marker, indent=1) + "\n", encoding="utf-8")
+        _publish(tmp, out, state)
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out / target.name
+
+
+def _write_package(store, out: Path, parquet: bool) -> Path:
+    """Write the package's files into ``out`` (a new, empty folder)."""
 
     n_profiles = 0
     if _has_table(store, "profiles"):

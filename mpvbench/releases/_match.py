@@ -43,9 +43,12 @@ class FileMatch:
         The file as given (relative to the ingest's RAW_PATH).
     sha256 : str
     status : str
-        ``matched`` (its sha256 is a file of the chosen release), ``unverified`` (same name as a
-        file the chosen release lists without a checksum), ``modified`` (same name as a file of
-        the chosen release, other sha256), or ``unknown`` (no release file).
+        ``matched`` (its sha256 and its name are those of a file of the chosen release),
+        ``unverified`` (same name as a file the chosen release lists without a checksum),
+        ``modified`` (same name as a file of the chosen release, other sha256), ``renamed``
+        (the content of a release file under another name: not credited), ``foreign`` (a file
+        in the release's own formats that is none of its files, e.g. an edited copy saved as
+        ``p_watt_fixed.csv``), or ``unknown`` (no release file).
     release_id : str or None
         The chosen release for ``matched``, ``unverified`` and ``modified``, else None.
     release_path : str or None
@@ -94,11 +97,23 @@ def _as_pairs(files: Mapping[str, str] | Iterable[tuple[str, str]]) -> list[tupl
     return [(str(p), str(s).lower()) for p, s in items]
 
 
+#: Formats of the files a release holds (:mod:`mpvbench.ingest.detect`): a file read in one of
+#: these that is not one of the release's files is data in the release's layout from elsewhere.
+RELEASE_FORMATS = frozenset({"mpvbench", "mpvbench-metadata"})
+
+
 def identify_release(
     files: Mapping[str, str] | Iterable[tuple[str, str]],
     releases: Sequence[Release] | None = None,
+    *,
+    formats: Mapping[str, str | None] | None = None,
 ) -> ReleaseMatch:
-    """Match raw files to a known release by their sha256.
+    """Match raw files to a known release by their sha256, at the release's own paths.
+
+    A file is credited to a release only when both its content (sha256) and its name are
+    those of one of the release's files: a renamed copy is not credited, and a file in the
+    release's own formats that is none of its files (an edited copy under another name)
+    prevents the match, as a modified file of the same name does.
 
     Parameters
     ----------
@@ -106,6 +121,8 @@ def identify_release(
         The ingested files (path as the ingest records it, sha256 hex of the content).
     releases : sequence of Release, optional
         Default: :func:`load_releases`.
+    formats : mapping, optional
+        path -> the format the file was read in (the ``format`` of ``ingests``).
 
     Returns
     -------
@@ -138,26 +155,35 @@ def identify_release(
         else:
             chosen = next(r for r in rels if r.id in common)
 
+    formats = dict(formats or {})
     out: dict[str, FileMatch] = {}
     for path, sha in pairs:
         c = cands[path]
         if chosen is not None:
             rpaths = [rp for rid, rp in by_sha.get(sha, ()) if rid == chosen.id]
-            if rpaths:
-                # identical files (02a and 02b copy 01b's metadata): prefer the one of the same name
-                same = [rp for rp in rpaths if _basename(rp) == _basename(path)]
-                rpath = (same or rpaths)[0]
-                out[path] = FileMatch(path, sha, "matched", chosen.id, rpath, c)
+            # identical files (02a and 02b copy 01b's metadata): only the one of the same name
+            same = [rp for rp in rpaths if _basename(rp) == _basename(path)]
+            if same:
+                out[path] = FileMatch(path, sha, "matched", chosen.id, same[0], c)
                 continue
             same_name = [f for f in chosen.files if _basename(f.path) == _basename(path)]
             if same_name:
                 status = "unverified" if same_name[0].sha256 is None else "modified"
                 out[path] = FileMatch(path, sha, status, chosen.id, same_name[0].path, c)
                 continue
+            if rpaths:
+                out[path] = FileMatch(path, sha, "renamed", chosen.id, rpaths[0], c)
+                continue
+            if formats.get(path) in RELEASE_FORMATS:
+                out[path] = FileMatch(path, sha, "foreign", chosen.id, None, c)
+                continue
         out[path] = FileMatch(path, sha, "unknown", None, None, c)
-    modified = [m.path for m in out.values() if m.status == "modified"]
+    modified = [m.path for m in out.values() if m.status in ("modified", "foreign")]
     if chosen is not None and modified:
-        reason = f"{chosen.id}: modified copies of its files: {', '.join(modified)}"
+        reason = (
+            f"{chosen.id}: modified copies of its files (or files in its layout that are none "
+            f"of them): {', '.join(modified)}"
+        )
         return ReleaseMatch(None, chosen, out, reason)
     return ReleaseMatch(chosen.id if chosen else None, chosen, out, reason)
 
@@ -165,9 +191,11 @@ def identify_release(
 def match_release(
     files: Mapping[str, str] | Iterable[tuple[str, str]],
     releases: Sequence[Release] | None = None,
+    *,
+    formats: Mapping[str, str | None] | None = None,
 ) -> str | None:
     """The id of the release the files come from, or None; see :func:`identify_release`."""
-    return identify_release(files, releases).release_id
+    return identify_release(files, releases, formats=formats).release_id
 
 
 def match_files(
@@ -225,6 +253,7 @@ def provenance(
     ingest_id: str,
     recorded_at: dt.datetime | None = None,
     releases: Sequence[Release] | None = None,
+    formats: Mapping[str, str | None] | None = None,
 ) -> tuple[dict[str, str | None], pa.Table]:
     """Provenance of one ingest's files, in the two forms the store keeps.
 
@@ -235,6 +264,8 @@ def provenance(
     ingest_id : str
     recorded_at : datetime, optional
         Default: now (UTC).
+    formats : mapping, optional
+        path -> format the file was read in (see :func:`identify_release`).
 
     Returns
     -------
@@ -245,7 +276,7 @@ def provenance(
         Rows for the ``releases`` table (schema :data:`RELEASES`): one when the files are a
         release's, else none.
     """
-    m = identify_release(files, releases)
+    m = identify_release(files, releases, formats=formats)
     ids = {
         p: fm.release_id if m.release_id and fm.status in ("matched", "unverified") else None
         for p, fm in m.files.items()

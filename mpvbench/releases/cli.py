@@ -140,13 +140,20 @@ def diff_command(store_a, store_b, as_json, tolerance):
 )
 @store_option
 @click.option("--no-parquet", is_flag=True, help="Write CSV only.")
-def export_command(out_dir, store_path, no_parquet):
+@click.option(
+    "--force",
+    is_flag=True,
+    help="Write into a folder that holds other files too (files of the package's names are "
+    "replaced, nothing else is touched).",
+)
+def export_command(out_dir, store_path, no_parquet, force):
     """Export the store's profiles and systems as a Frictionless data package.
 
     Writes profiles.csv and systems.csv (and Parquet copies) with a datapackage.json that
     describes every field with its type and unit, so other tools can read them. Without
     profiles in the store (run `mpvbench profiles` first), the readings are exported instead,
-    and the package says so.
+    and the package says so. The folder must be new, empty, or hold a package written by an
+    earlier export (which is then replaced); anything else needs --force.
 
     \b
     Examples:
@@ -157,5 +164,7 @@ def export_command(out_dir, store_path, no_parquet):
     from mpvbench.store import default_store_path
 
     _show_warnings("mpvbench.releases")
-    path = export_datapackage(store_path or default_store_path(), out_dir, parquet=not no_parquet)
+    path = export_datapackage(
+        store_path or default_store_path(), out_dir, parquet=not no_parquet, force=force
+    )
     click.echo(f"wrote {path}")

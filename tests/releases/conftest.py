@@ -23,6 +23,10 @@ class Behaviour:
     drop_after: dict[str, int] = field(default_factory=dict)  # first N requests cut at N bytes
     drops_left: dict[str, int] = field(default_factory=dict)
     corrupt: set[str] = field(default_factory=set)  # serve one byte flipped
+    corrupt_left: dict[str, int] = field(default_factory=dict)  # ... only the first N times
+    endless: set[str] = field(default_factory=set)  # the file, then zeros without end
+    inflate: dict[str, int] = field(default_factory=dict)  # the file N times over, announced
+    no_length: set[str] = field(default_factory=set)  # no Content-Length, trailing junk
     ignore_range: bool = False
     requests: list[tuple[str, str | None]] = field(default_factory=list)  # (path, Range header)
 
@@ -42,6 +46,24 @@ def _handler(root: Path, behaviour: Behaviour):
                 self.send_error(404)
                 return
             data = file.read_bytes()
+            if behaviour.corrupt_left.get(path, 0) > 0:
+                behaviour.corrupt_left[path] -= 1
+                data = data[:-1] + bytes([data[-1] ^ 0xFF])
+            if path in behaviour.endless or path in behaviour.no_length:
+                self.send_response(200)
+                self.send_header("Connection", "close")
+                self.end_headers()
+                self.close_connection = True
+                try:
+                    self.wfile.write(data)
+                    block = b"\0" * 65536
+                    for _ in range(10_000 if path in behaviour.endless else 1):  # 655 MB
+                        self.wfile.write(block)
+                except (BrokenPipeError, ConnectionResetError):
+                    pass  # the client stopped reading: as it should
+                return
+            if path in behaviour.inflate:
+                data = data * behaviour.inflate[path]
             if path in behaviour.corrupt:
                 mid = len(data) // 2
                 data = data[:mid] + bytes([data[mid] ^ 0xFF]) + data[mid + 1 :]
@@ -70,7 +92,10 @@ def _handler(root: Path, behaviour: Behaviour):
                 self.wfile.flush()
                 self.close_connection = True
                 return
-            self.wfile.write(body)
+            try:
+                self.wfile.write(body)
+            except (BrokenPipeError, ConnectionResetError):
+                self.close_connection = True  # the client stopped reading (a body too long)
 
     return Handler
 

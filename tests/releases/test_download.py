@@ -214,12 +214,13 @@ def test_progress_bar_goes_to_stderr(mirror, tmp_path, capsys):
 def test_bad_url_and_unreachable_server_are_one_line_errors(tmp_path):
     with pytest.raises(ConfigError, match="needs an http://, https:// or file:// address"):
         download(tmp_path / "out", release="2024-08-01", url="mirror/{path}", progress=False)
-    # a port nobody listens on: bound by the OS, then closed; every file fails after its retries
+    # a port nobody listens on: bound by the OS, then closed; the run's retries are shared, and
+    # a host that never answered stops the run (the other files are not tried one by one)
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
     waits: list[float] = []
-    with pytest.raises(DownloadError, match=r"9 problem\(s\): gave up after 2 attempts"):
+    with pytest.raises(DownloadError, match=rf"127.0.0.1:{port} cannot be reached") as err:
         download(
             tmp_path / "out",
             release="2024-08-01",
@@ -228,7 +229,8 @@ def test_bad_url_and_unreachable_server_are_one_line_errors(tmp_path):
             progress=False,
             sleep=waits.append,
         )
-    assert waits == [1.0] * 9
+    assert waits == [1.0, 2.0]
+    assert "nothing more was tried (9 files not fetched)" in str(err.value)
 
 
 def test_file_url_mirror(tmp_path, mpvbench_release):
