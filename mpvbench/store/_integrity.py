@@ -7,8 +7,10 @@ the bytes go to disk (the transaction hands a sink to whoever writes a file, see
 
 sha256 rather than a faster non-cryptographic hash: it is the checksum the project already uses
 for raw files and releases, ``sha256sum`` can check a store file by hand, it needs no further
-dependency, and with the SHA extensions of current x86 and ARM processors it runs at over 1 GB/s,
-a small share of what Parquet encoding costs (``benchmarks/bench_checksums.py`` prints it).
+dependency, and it costs little beside Parquet encoding: ``benchmarks/bench_checksums.py``
+measured writing 3 M readings (67.6 MB) through the sink at 0.95x the time of writing them to a
+path (within the noise of a machine at load 9), and ``hashlib`` releases the GIL while it hashes,
+so the ingest's writer thread hashes while the main thread parses.
 
 Two levels of checks:
 
