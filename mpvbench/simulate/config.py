@@ -152,6 +152,9 @@ class ScenarioConfig:
 
     scenario_id: str
     grid: str = "1-LV-rural1--2-sw"  # SimBench code or path to a pandapower JSON file
+    # tap position of the grid's MV/LV transformer(s); None keeps the grid's own (SimBench's
+    # tap_pos, e.g. +1 on 1-LV-rural1); must lie in the transformer's tap_min..tap_max
+    trafo_tap_pos: int | None = None
     start: str = "2016-06-01"  # first step (SimBench year 2016), UTC
     n_steps: int = 96
     step_minutes: int = 15

@@ -585,7 +585,7 @@ def build_pide_scenario(config, *, store: Any = None):
     from mpvbench.simulate.bes import BesParams, BesResult
     from mpvbench.simulate.config import QControlConfig
     from mpvbench.simulate.engine import ControlledInverters, Injections, solve_timeseries
-    from mpvbench.simulate.grids import load_grid, step_index
+    from mpvbench.simulate.grids import load_grid, set_tap_pos, step_index
     from mpvbench.simulate.mpv_profiles import w_to_mw
     from mpvbench.simulate.placement import MPV_COLUMNS, MPV_TYPE
     from mpvbench.simulate.scenario import Scenario, scenario_rngs
@@ -601,6 +601,8 @@ def build_pide_scenario(config, *, store: Any = None):
     )
     dt_h = config.step_minutes / 60.0
     net = load_grid(config.grid)
+    if config.trafo_tap_pos is not None:
+        set_tap_pos(net, config.trafo_tap_pos)
     pv_at_bes = pide_add_pv_at_bes(net) if config.pv_at_bes_buses else []
     n_pv = len(net.sgen)  # pv_range_index: every sgen before the MPVs
     sites = pide_choose_mpv_loads(net, beta=config.beta, rng=rngs["placement"])

@@ -12,12 +12,28 @@ interval-start stamp on this grid.
 
 (The PV profile shapes themselves peak near 11:00 label time in both June and December, i.e. they
 do not follow the DST shift of the labels; we keep the values as SimBench gives them.)
+
+Transformer taps
+----------------
+Every grid runs with its transformer taps in force. SimBench sets the tap of each MV/LV
+transformer (``tap_pos`` +1 on ``1-LV-rural1``, -1 on ``rural2``, ``rural3`` and ``urban6``, 0 on
+``semiurb4`` and ``semiurb5``; 2.5 % per step on the HV side). Since pandapower 3.0 a tap is
+applied only where ``tap_changer_type`` is set, and simbench's converter leaves that column empty
+(simbench issue #69), so a plain ``simbench.get_simbench_net`` + ``pandapower.runpp`` runs every
+transformer at its neutral tap: on ``1-LV-rural1`` the mean LV voltage of the base case is
+1.0560 pu instead of the 1.0314 pu that pandapower 2.14 (which applies ``tap_pos``) gives.
+:func:`apply_tap_changer_types` fills the missing types by the rule pandapower itself applies to
+nets saved before 3.0 (``pandapower.convert_format.convert_trafo_pst_logic``: ``"Ratio"`` for a
+tap with a voltage step, ``"Symmetrical"`` for a 90-degree step, ``"Ideal"`` for an angle-only
+step), for every SimBench grid and every JSON grid that lacks the field; a type the grid sets
+itself is kept. :func:`set_tap_pos` overrides the tap position (a study's ``trafo_tap_pos``).
 """
 
 from __future__ import annotations
 
 import copy
 import functools
+import logging
 import re
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -26,6 +42,8 @@ import numpy as np
 import pandas as pd
 
 from mpvbench.errors import ConfigError
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:  # pragma: no cover
     from pandapower.auxiliary import pandapowerNet
@@ -36,6 +54,8 @@ __all__ = [
     "STEP_MINUTES",
     "N_PROFILE_STEPS",
     "load_grid",
+    "apply_tap_changer_types",
+    "set_tap_pos",
     "copy_net",
     "check_grid_file",
     "SAFE_JSON_MODULES",
@@ -76,7 +96,107 @@ def is_simbench_code(name: str) -> bool:
 def _simbench_net(code: str) -> pandapowerNet:
     import simbench
 
-    return canonical_columns(simbench.get_simbench_net(code))
+    net = simbench.get_simbench_net(code)
+    apply_tap_changer_types(net)
+    return canonical_columns(net)
+
+
+#: transformer tables whose taps :func:`apply_tap_changer_types` completes
+_TRAFO_TABLES = ("trafo", "trafo3w")
+
+
+def _missing_type(values: pd.Series) -> np.ndarray:
+    text = values.astype(object).where(values.notna(), "")
+    return (text.astype(str).str.strip().isin(("", "None", "nan"))).to_numpy()
+
+
+def apply_tap_changer_types(net: pandapowerNet) -> list[tuple[str, int, str]]:
+    """Set ``tap_changer_type`` where a transformer has a tap but no type (in place).
+
+    pandapower >= 3 ignores a tap whose ``tap_changer_type`` is empty; SimBench nets and grids
+    written by older tools leave it empty. The missing types are filled by pandapower's own rule
+    for nets from before 3.0 (``convert_trafo_pst_logic``), applied to a copy of the table; rows
+    that already name a type are left as they are, and taps without a step stay without a type.
+
+    Parameters
+    ----------
+    net : pandapowerNet
+        The grid; its ``trafo`` and ``trafo3w`` tables are changed in place.
+
+    Returns
+    -------
+    list of (str, int, str)
+        ``(table, index, type)`` of every transformer tap that was given a type.
+    """
+    from pandapower.convert_format import convert_trafo_pst_logic
+
+    done: list[tuple[str, int, str]] = []
+    for table in _TRAFO_TABLES:
+        df = net.get(table) if hasattr(net, "get") else None
+        if not isinstance(df, pd.DataFrame) or df.empty:
+            continue
+        for t in ("", "2"):
+            step_cols = [c for c in (f"tap{t}_step_percent", f"tap{t}_step_degree") if c in df]
+            if not step_cols:
+                continue
+            col = f"tap{t}_changer_type"
+            if col not in df:
+                df[col] = pd.Series(None, index=df.index, dtype=object)
+            missing = _missing_type(df[col])
+            if not missing.any():
+                continue
+            probe = df.copy()
+            for c in (f"tap{t}_step_percent", f"tap{t}_step_degree"):
+                if c not in probe:
+                    probe[c] = np.nan
+            holder = {table: probe}
+            convert_trafo_pst_logic(holder)
+            derived = holder[table][col]
+            fill = missing & derived.notna().to_numpy() & ~_missing_type(derived)
+            if not fill.any():
+                continue
+            df[col] = df[col].astype(object)
+            df.loc[fill, col] = derived[fill].to_numpy()
+            done += [(table, int(i), str(v)) for i, v in df.loc[fill, col].items()]
+        net[table] = df
+    return done
+
+
+def set_tap_pos(net: pandapowerNet, tap_pos: int) -> None:
+    """Set the tap position of every in-service two-winding transformer (in place).
+
+    Parameters
+    ----------
+    net : pandapowerNet
+        The grid (taps typed by :func:`apply_tap_changer_types`).
+    tap_pos : int
+        The tap position [steps from ``tap_neutral``'s scale, as in ``net.trafo.tap_pos``].
+
+    Raises
+    ------
+    ConfigError
+        If the grid has no transformer with a tap changer, or ``tap_pos`` lies outside a
+        transformer's ``tap_min`` .. ``tap_max``.
+    """
+    trafo = net.trafo
+    has_tap = trafo["tap_step_percent"].notna() & (trafo["tap_step_percent"] != 0)
+    if "tap_changer_type" in trafo:
+        has_tap &= ~pd.Series(_missing_type(trafo["tap_changer_type"]), index=trafo.index)
+    has_tap &= trafo["in_service"].astype(bool)
+    if not has_tap.any():
+        raise ConfigError(
+            "trafo_tap_pos: the grid has no in-service transformer with a tap changer "
+            "(net.trafo.tap_step_percent)"
+        )
+    for idx in trafo.index[has_tap]:
+        lo, hi = trafo.at[idx, "tap_min"], trafo.at[idx, "tap_max"]
+        if (pd.notna(lo) and tap_pos < lo) or (pd.notna(hi) and tap_pos > hi):
+            name = trafo.at[idx, "name"] if "name" in trafo else idx
+            raise ConfigError(
+                f"trafo_tap_pos: {tap_pos} is outside the tap range {lo:g} .. {hi:g} of "
+                f"transformer {name!r}"
+            )
+    trafo.loc[has_tap, "tap_pos"] = float(tap_pos)
 
 
 def canonical_columns(net: pandapowerNet) -> pandapowerNet:
@@ -108,7 +228,9 @@ def load_grid(name_or_path: str | Path) -> pandapowerNet:
     SimBench nets are read once per process (offline, from the data shipped with ``simbench``)
     and every call returns an independent copy of every table (:func:`copy_net`), so callers may
     modify the tables freely; only the profile year (``net.profiles``) is shared between copies
-    and must be treated as read-only.
+    and must be treated as read-only. Transformer taps are in force in both cases: a tap without
+    ``tap_changer_type`` gets the type pandapower's own rule gives it
+    (:func:`apply_tap_changer_types`; see "Transformer taps" above).
 
     Parameters
     ----------
@@ -143,6 +265,13 @@ def load_grid(name_or_path: str | Path) -> pandapowerNet:
             ) from None
         if not isinstance(net, pandapowerNet):
             raise ConfigError(f"{path} is not a pandapower grid (pandapower.to_json writes one)")
+        typed = apply_tap_changer_types(net)
+        if typed:
+            log.info(
+                "%s: tap_changer_type set for %s (taps with no type are ignored by pandapower >= 3)",
+                path,
+                ", ".join(f"{t}[{i}]={v}" for t, i, v in typed),
+            )
         return net
     raise ConfigError(
         f"unknown grid {name!r}: give a pandapower JSON file or one of the SimBench codes "

@@ -31,6 +31,7 @@ from mpvbench.simulate.grids import (
     grid_profiles,
     is_simbench_code,
     load_grid,
+    set_tap_pos,
     step_index,
 )
 from mpvbench.simulate.mpv_profiles import (
@@ -191,16 +192,17 @@ _WINDOW_CACHE_SIZE = 8
 _window_cache: dict[tuple, dict] = {}
 
 
-def _grid_key(grid: str, pv_at_bes_buses: bool) -> tuple:
-    """Cache key of a grid: the SimBench code, or a JSON file's path, size and modification time."""
+def _grid_key(grid: str, pv_at_bes_buses: bool, tap_pos: int | None = None) -> tuple:
+    """Cache key of a grid: the SimBench code, or a JSON file's path, size and modification time,
+    with the options that change the template (PV at BES buses, the transformer tap)."""
     if is_simbench_code(grid):
-        return (grid, pv_at_bes_buses)
+        return (grid, pv_at_bes_buses, tap_pos)
     path = Path(grid)
     try:
         st = path.stat()
     except OSError:
-        return (grid, pv_at_bes_buses, None)
-    return (str(path.resolve()), pv_at_bes_buses, st.st_size, st.st_mtime_ns)
+        return (grid, pv_at_bes_buses, tap_pos, None)
+    return (str(path.resolve()), pv_at_bes_buses, tap_pos, st.st_size, st.st_mtime_ns)
 
 
 _prepared_cache: dict[tuple, tuple[Any, pd.Series, list]] = {}
@@ -229,7 +231,11 @@ def prepared_grids(configs: Iterable[ScenarioConfig]) -> dict[tuple, Any]:
     read (SimBench's CSV files take seconds to parse) once per study instead of once per worker.
     Scenarios under the "pide" conventions build their grids their own way and are left out.
     """
-    keys = {_grid_key(c.grid, c.pv_at_bes_buses) for c in configs if c.conventions != "pide"}
+    keys = {
+        _grid_key(c.grid, c.pv_at_bes_buses, c.trafo_tap_pos)
+        for c in configs
+        if c.conventions != "pide"
+    }
     return {key: _prepared_grid(key) for key in sorted(keys, key=repr)[:_PREPARED_CACHE_SIZE]}
 
 
@@ -241,8 +247,10 @@ def seed_prepared_grids(prepared: dict[tuple, Any]) -> None:
 
 
 def _prepare_grid(key: tuple) -> tuple[Any, pd.Series, list]:
-    grid, pv_at_bes_buses = key[0], key[1]
+    grid, pv_at_bes_buses, tap_pos = key[0], key[1], key[2]
     net = load_grid(grid)
+    if tap_pos is not None:
+        set_tap_pos(net, tap_pos)
     if len(net.sgen) and (net.sgen["type"].astype(str) == MPV_TYPE).any():
         raise ConfigError(
             f"grid {grid!r} already has MPV sgens (a scenario's saved grid?): give the "
@@ -330,7 +338,7 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
     dt_h = config.step_minutes / 60.0
     rngs = scenario_rngs(config.seed)
     t_start = time.perf_counter()
-    key = _grid_key(config.grid, config.pv_at_bes_buses)
+    key = _grid_key(config.grid, config.pv_at_bes_buses, config.trafo_tap_pos)
     template, zones, pv_at_bes = _prepared_grid(key)
     net = copy_net(template)
     zones = zones.copy()

@@ -722,7 +722,17 @@ def _release_ids(store: Any) -> list[str]:
 def _identity_doc(config: StudyConfig, store: Any) -> dict[str, Any]:
     from mpvbench import __version__
 
-    return {"study": config.to_dict(), "store": store_identity(store), "mpvbench": __version__}
+    return {
+        "study": config.to_dict(),
+        "store": store_identity(store),
+        "mpvbench": __version__,
+        "grid_model": GRID_MODEL,
+    }
+
+
+#: what the grid physics of a run follows; part of a run's identity, so that a results folder
+#: computed under other physics (before transformer taps were in force) is never resumed
+GRID_MODEL = "transformer taps in force"
 
 
 def _differences(old: dict[str, Any], new: dict[str, Any], limit: int = 6) -> list[str]:
@@ -800,8 +810,8 @@ def _prepare_folder(
                 "release_ids": (identity.get("store") or {}).get("release_ids"),
             }
         diffs = _differences(
-            {"study": held.get("study"), "store": held_store},
-            {k: identity.get(k) for k in ("study", "store")},
+            {"study": held.get("study"), "store": held_store, "grid_model": held.get("grid_model")},
+            {k: identity.get(k) for k in ("study", "store", "grid_model")},
         )
         if diffs:
             state = "the results of" if finished else "an unfinished run of"

@@ -329,9 +329,13 @@ def test_battery_charging_unseen_below_24_percent(pide_run):
 
 
 def test_battery_q_always_q_of_v():
-    """Case 2 with PV Q control 'none': PV q = 0, batteries still on Q(V)."""
+    """Case 2 with PV Q control 'none': PV q = 0, batteries still on Q(V).
+
+    With SimBench's tap (+1) in force the day stays inside the Q(V) dead band; the tap at -2
+    lifts the no-load LV voltage to 1.025 / 0.95 = 1.079 pu, so the batteries must absorb.
+    """
     study = case_study(2, conventions="pide")
-    cfg = dataclasses.replace(study.scenarios()[3], n_steps=64)
+    cfg = dataclasses.replace(study.scenarios()[3], n_steps=64, trafo_tap_pos=-2)
     assert cfg.qcontrol.mode == "none"
     out = run_scenario(cfg, outputs="metrics")
     assert out.metrics["q_pv_mvarh"] == 0.0

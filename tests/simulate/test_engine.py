@@ -48,6 +48,10 @@ def simbench_case(code: str):
         warnings.simplefilter("ignore")
         net = sb.get_simbench_net(code)
         prof = sb.get_absolute_values(net, profiles_instead_of_study_cases=True)
+    # SimBench's tap in force, set here by hand: pandapower >= 3 ignores a tap without a type
+    # (tests/simulate/test_taps.py checks mpvbench's own grids against witnesses that do not
+    # share pandapower's defaults)
+    net.trafo["tap_changer_type"] = "Ratio"
     return net, prof
 
 

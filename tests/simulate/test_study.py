@@ -40,6 +40,7 @@ def _base_net():
 
     net = simbench.get_simbench_net(GRID)
     profiles = simbench.get_absolute_values(net, profiles_instead_of_study_cases=True)
+    net.trafo["tap_changer_type"] = "Ratio"  # SimBench's tap in force (pandapower >= 3 needs the type)
     return net, profiles
 
 
@@ -383,6 +384,9 @@ def test_real_saved_grid_reproduces_vm_in_pandapower(real_results):
     result = real_results
     sid = "s0002"
     net0 = result.grid(sid)
+    # the saved grid carries SimBench's tap with its type, so pandapower >= 3 applies it too
+    assert net0.trafo.tap_pos.tolist() == [1.0]
+    assert net0.trafo.tap_changer_type.tolist() == ["Ratio"]
     el_all = result.element[result.element.scenario_id == sid]
     bus_all = result.bus[result.bus.scenario_id == sid]
     sampled = el_all[el_all.step.isin([40, 48, 52])]
