@@ -15,12 +15,18 @@ bus voltages to ``tests/simulate/data/pandapower2_simbench_lv.json``, the witnes
 from __future__ import annotations
 
 import json
-from importlib import metadata
 import sys
 import warnings
+from importlib import metadata
 from pathlib import Path
 
-OUT = Path(__file__).resolve().parents[1] / "tests" / "simulate" / "data" / "pandapower2_simbench_lv.json"
+OUT = (
+    Path(__file__).resolve().parents[1]
+    / "tests"
+    / "simulate"
+    / "data"
+    / "pandapower2_simbench_lv.json"
+)
 GRIDS = ("rural1", "rural2", "rural3", "semiurb4", "semiurb5", "urban6")
 
 
@@ -48,8 +54,13 @@ def main() -> None:
             "vm_pu": [round(float(v), 12) for v in net.res_bus.vm_pu],
             "trafo_loading_percent": round(float(net.res_trafo.loading_percent.iloc[0]), 9),
         }
-        print(code, "tap", net.trafo.tap_pos.iloc[0], "mean LV vm_pu",
-              round(float(net.res_bus.vm_pu[net.bus.vn_kv < 1].mean()), 6))
+        print(
+            code,
+            "tap",
+            net.trafo.tap_pos.iloc[0],
+            "mean LV vm_pu",
+            round(float(net.res_bus.vm_pu[net.bus.vn_kv < 1].mean()), 6),
+        )
     OUT.write_text(json.dumps(out, indent=1) + "\n")
     print("wrote", OUT)
 

@@ -40,7 +40,9 @@ def _base_net():
 
     net = simbench.get_simbench_net(GRID)
     profiles = simbench.get_absolute_values(net, profiles_instead_of_study_cases=True)
-    net.trafo["tap_changer_type"] = "Ratio"  # SimBench's tap in force (pandapower >= 3 needs the type)
+    net.trafo["tap_changer_type"] = (
+        "Ratio"  # SimBench's tap in force (pandapower >= 3 needs the type)
+    )
     return net, profiles
 
 
