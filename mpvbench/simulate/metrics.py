@@ -78,6 +78,7 @@ __all__ = [
     "VDE4105_RISE_LIMIT_PU",
     "OVERLOAD_PERCENT",
     "voltage_metrics",
+    "mpv_voltage_rise",
     "loading_metrics",
     "exchange_metrics",
     "reactive_metrics",
@@ -136,6 +137,51 @@ def voltage_metrics(
             "vde4105_rise_max_pu": float(np.nanmax(rise)),
             "vde4105_rise_count": int(np.sum(rise > rise_limit_pu)),
         }
+
+
+def mpv_voltage_rise(
+    vm_pu: np.ndarray,
+    vm_base_pu: np.ndarray,
+    *,
+    rise_limit_pu: float = VDE4105_RISE_LIMIT_PU,
+) -> dict[str, Any]:
+    """The voltage rise the MPVs cause, against VDE-AR-N 4105's 3 % (5.3.2).
+
+    VDE-AR-N 4105 limits the rise of the voltage at the least favourable connection point caused by
+    the generators, compared with the voltage *without* them. The witness without MPVs is the same
+    scenario at ``beta = 0`` (same seed, steps, loads, PV and batteries; the MPVs removed), solved
+    separately; the rise is the difference of the two power flows at each bus and step.
+
+    Parameters
+    ----------
+    vm_pu : ndarray, shape (T, n_bus)
+        Bus voltages of the scenario [pu] (NaN: bus out of service or not evaluated, e.g. MV).
+    vm_base_pu : ndarray, shape (T, n_bus)
+        Bus voltages of the same steps without MPVs [pu].
+    rise_limit_pu : float
+        Allowed rise [pu] (0.03).
+
+    Returns
+    -------
+    dict
+        ``mpv_rise_max_pu`` (largest rise [pu]), ``mpv_rise_count`` (bus-steps above the limit),
+        ``mpv_rise_step`` and ``mpv_rise_bus`` (row and column of the largest rise; -1 when all
+        are NaN).
+    """
+    rise = np.asarray(vm_pu, dtype=float) - np.asarray(vm_base_pu, dtype=float)
+    if rise.size == 0 or np.all(np.isnan(rise)):
+        return {"mpv_rise_max_pu": float("nan"), "mpv_rise_count": 0, "mpv_rise_step": -1,
+                "mpv_rise_bus": -1}  # fmt: skip
+    flat = int(np.nanargmax(rise))
+    step, bus = np.unravel_index(flat, rise.shape)
+    with np.errstate(invalid="ignore"):
+        count = int(np.sum(rise > rise_limit_pu))
+    return {
+        "mpv_rise_max_pu": float(rise[step, bus]),
+        "mpv_rise_count": count,
+        "mpv_rise_step": int(step),
+        "mpv_rise_bus": int(bus),
+    }
 
 
 def loading_metrics(

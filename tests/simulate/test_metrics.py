@@ -126,3 +126,17 @@ def test_bes_metrics_cycles():
         bes_metrics(np.zeros((2, 0)), np.zeros((2, 0)), np.zeros(0), step_hours=1)["bes_cycles"]
         == 0.0
     )
+
+
+def test_mpv_voltage_rise_by_hand():
+    from mpvbench.simulate.metrics import mpv_voltage_rise
+
+    base = np.array([[1.00, 0.99, np.nan], [1.00, 0.98, np.nan]])
+    vm = np.array([[1.01, 1.025, np.nan], [1.00, 1.012, np.nan]])
+    out = mpv_voltage_rise(vm, base)
+    # rises: 0.01, 0.035 | 0.00, 0.032: two above 3 %, the largest at step 0, bus 1
+    assert out["mpv_rise_max_pu"] == pytest.approx(0.035, abs=1e-12)
+    assert out["mpv_rise_count"] == 2
+    assert (out["mpv_rise_step"], out["mpv_rise_bus"]) == (0, 1)
+    empty = mpv_voltage_rise(np.full((1, 2), np.nan), np.ones((1, 2)))
+    assert np.isnan(empty["mpv_rise_max_pu"]) and empty["mpv_rise_bus"] == -1
