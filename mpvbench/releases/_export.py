@@ -272,7 +272,9 @@ def export_datapackage(
     store = store if hasattr(store, "sql") else mpvbench.open_store(store)
     if not (store.path / "manifest.json").exists():
         raise StoreError(f"{store.path}: no store here")
-    store.require_intact(("profiles", "readings", "systems", "ingests"), command="export")
+    store.require_intact(
+        ("profiles", "readings", "systems", "ingests"), command="export", full=("profiles",)
+    )
     out = Path(out_dir)
     state = _check_target(out, store.path, force)
     try:

@@ -371,7 +371,7 @@ def _open_store(store: Any) -> Any:
 
         store = mpvbench.open_store(path)
     if hasattr(store, "require_intact") and store.exists:
-        store.require_intact(STORE_TABLES, command="simulate")
+        store.require_intact(STORE_TABLES, command="simulate", full=("profiles",))
     return store
 
 

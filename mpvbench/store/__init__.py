@@ -403,14 +403,24 @@ class Store:
         return problems
 
     def require_intact(
-        self, tables: Sequence[str], *, command: str = "this command", schemas: bool = True
+        self,
+        tables: Sequence[str],
+        *,
+        command: str = "this command",
+        schemas: bool = True,
+        full: Sequence[str] = (),
     ) -> None:
         """Raise :class:`StoreError` naming the first missing or damaged file of ``tables``.
 
         The cheap check every stage runs on the tables it reads when it opens the store: size
-        and Parquet footer of each file (see :meth:`verify`).
+        and Parquet footer of each file (see :meth:`verify`); the tables in ``full`` (small
+        ones a stage reads whole, such as ``profiles``) are checked against their sha256 too.
         """
-        problems = self.verify(tables, schemas=schemas)
+        problems = self.verify([t for t in tables if t not in full], schemas=schemas)
+        if full:
+            problems += [
+                p for p in self.verify(full, full=True, schemas=schemas) if p.kind != "unrecorded"
+            ]
         if not problems:
             return
         first = problems[0]

@@ -202,6 +202,7 @@ def hash_file(path: str | os.PathLike[str]) -> FileDigest:
 
 
 _QUICK_OK: dict[tuple, None] = {}
+_FULL_OK: dict[tuple, None] = {}
 _QUICK_MAX = 65536
 
 
@@ -301,6 +302,10 @@ def full_check(path: Path, recorded: FileDigest | None, schema=None) -> str | No
     if problem or recorded is None:
         return problem
     try:
+        st = os.stat(path)
+        key = (str(path), st.st_size, st.st_mtime_ns, st.st_ino, recorded)
+        if key in _FULL_OK:  # hashed already by this process, unchanged since
+            return None
         got = hash_file(path)
     except OSError as exc:
         return f"cannot be read ({exc.strerror or exc})"
@@ -308,4 +313,7 @@ def full_check(path: Path, recorded: FileDigest | None, schema=None) -> str | No
         return (
             f"its sha256 {got.sha256[:12]}... differs from the recorded {recorded.sha256[:12]}..."
         )
+    if len(_FULL_OK) > _QUICK_MAX:
+        _FULL_OK.clear()
+    _FULL_OK[key] = None
     return None

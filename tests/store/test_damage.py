@@ -285,3 +285,15 @@ def test_a_copied_store_reads_its_own_files_after_the_original_is_deleted(
     assert json.loads((out / "run.json").read_text())["store"]["path"] == str(copy.resolve())
     assert _run("report", out).exit_code == 0
     assert not os.path.exists(original)
+
+
+def test_a_flipped_byte_in_profiles_is_named_by_simulate_and_export(built, store, tmp_path):
+    """Profiles are small and read whole: simulate and export check their checksums too."""
+    path = _first(store, "profiles")
+    _flip_middle_byte(path)
+    rel = path.relative_to(store).as_posix()
+    result = _run("simulate", built / "study.toml", "--store", store, "--out", tmp_path / "r")
+    line = _error_line(result)
+    assert f"{store}/{rel}" in line and "sha256" in line and "mpvbench profiles" in line
+    line = _error_line(_run("export", "--datapackage", tmp_path / "pkg", "--store", store))
+    assert f"{store}/{rel}" in line and "sha256" in line
