@@ -46,7 +46,13 @@ def _show_warnings(name: str) -> None:
     help="Fetch files no manifest has a checksum for (an unknown commit, newer files) and write "
     "their checksums to OUT_DIR/<release id>.toml.",
 )
-@click.option("--retries", type=click.IntRange(min=1), default=5, show_default=True)
+@click.option(
+    "--retries",
+    type=click.IntRange(min=0),
+    default=5,
+    show_default=True,
+    help="Failed requests retried in all, over every file of the run.",
+)
 @click.option("--list", "list_only", is_flag=True, help="List the known releases and exit.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as one JSON object.")
 def download_command(out_dir, ref, base_url, allow_unverified, retries, list_only, as_json):

@@ -19,7 +19,8 @@ from mpvbench.cli import cli
 from mpvbench.ingest import ingest
 from mpvbench.profiles import build_profiles
 from mpvbench.releases import export_datapackage, get_release, identify_release, provenance
-from mpvbench.releases._export import MARKER
+
+MARKER = ".mpvbench-export.json"  # the marker an export leaves (mpvbench.releases._export)
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,6 @@ from mpvbench.cli import cli
 from mpvbench.errors import ConfigError
 from mpvbench.validate import checks as C
 from mpvbench.validate import validate_store
-from mpvbench.validate._kinds import KINDS
 
 
 def _tree(root: Path) -> dict[str, str]:
@@ -155,12 +154,16 @@ def test_the_python_api_checks_thresholds_too(sample_store):
 def test_every_threshold_declares_a_known_kind():
     """A threshold added to ``Thresholds`` must say what values it takes (one line in
     ``THRESHOLD_KINDS``), else only finiteness would be checked."""
+    from mpvbench.validate._kinds import KINDS
+
     names = {f.name for f in dataclasses.fields(C.Thresholds)}
     assert set(C.THRESHOLD_KINDS) == names, sorted(names ^ set(C.THRESHOLD_KINDS))
     assert set(C.THRESHOLD_KINDS.values()) <= set(KINDS)
 
 
 def test_every_default_is_valid_for_its_kind_and_ints_are_counts():
+    from mpvbench.validate._kinds import KINDS
+
     defaults = C.Thresholds()
     for f in dataclasses.fields(C.Thresholds):
         kind = KINDS[C.THRESHOLD_KINDS[f.name]]
@@ -170,6 +173,7 @@ def test_every_default_is_valid_for_its_kind_and_ints_are_counts():
 
 def test_each_kind_is_documented():
     from mpvbench.validate import _kinds
+    from mpvbench.validate._kinds import KINDS
 
     for name in KINDS:
         assert f"``{name}``" in _kinds.__doc__, name
