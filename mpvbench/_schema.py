@@ -24,6 +24,9 @@ READINGS = pa.schema(
         pa.field(
             "interval_s", pa.float64()
         ),  # averaging period [s]; null for instantaneous samples
+        pa.field(
+            "n_samples", pa.int64()
+        ),  # polled samples combined into the reading (one device interval); null: one raw row
         pa.field("source_format", pa.string(), nullable=False),
         pa.field("source_file", pa.string(), nullable=False),
         pa.field("source_row", pa.int64(), nullable=False),  # 1-based line number in the raw file
@@ -32,7 +35,16 @@ READINGS = pa.schema(
 )
 
 #: Columns a reader produces; the pipeline adds source_format, source_file and ingest_id.
-READER_COLUMNS = ["system_id", "ts", "p_w", "e_wh", "temp_c", "interval_s", "source_row"]
+READER_COLUMNS = [
+    "system_id",
+    "ts",
+    "p_w",
+    "e_wh",
+    "temp_c",
+    "interval_s",
+    "n_samples",
+    "source_row",
+]
 
 #: Rejected rows, with the raw text and the reason.
 QUARANTINE = pa.schema(
@@ -71,6 +83,8 @@ INGESTS = pa.schema(
         pa.field("rows_duplicate", pa.int64(), nullable=False),
         pa.field("rows_joined", pa.int64(), nullable=False),  # accepted onto another file's rows
         pa.field("rows_skipped", pa.int64()),  # not-data rows by the reader's rule (null: 0)
+        # accepted as further samples of another row's device interval (null: 0)
+        pa.field("rows_combined", pa.int64()),
         pa.field(
             "status", pa.string(), nullable=False
         ),  # ok | partial (last line held back) | failed | skipped

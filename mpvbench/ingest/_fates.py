@@ -60,7 +60,9 @@ class FileReport:
     rows_duplicate: int = 0
     rows_joined: int = 0  # accepted by joining onto another file's readings (included in accepted)
     rows_skipped: int = 0  # not-data rows by the reader's documented rule
-    rows_held: int = 0  # an unterminated last line held back (not part of rows_read)
+    rows_held: int = 0  # lines held back while the file is written (not part of rows_read)
+    # accepted as further samples of a polled device's interval (included in accepted)
+    rows_combined: int = 0
     message: str | None = None
     system_ids: list[str] = field(default_factory=list)
 
@@ -114,6 +116,10 @@ class IngestReport:
     def rows_skipped(self) -> int:
         return sum(f.rows_skipped for f in self.files)
 
+    @property
+    def rows_combined(self) -> int:
+        return sum(f.rows_combined for f in self.files)
+
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["summary"] = {
@@ -126,6 +132,7 @@ class IngestReport:
             "rows_quarantined": self.rows_quarantined,
             "rows_duplicate": self.rows_duplicate,
             "rows_skipped": self.rows_skipped,
+            "rows_combined": self.rows_combined,
             "systems": self.systems,
             "nothing_read": self.nothing_read,
         }
@@ -393,6 +400,7 @@ class Fates:
                 "rows_duplicate": report.rows_duplicate,
                 "rows_joined": report.rows_joined,
                 "rows_skipped": report.rows_skipped,
+                "rows_combined": report.rows_combined,
                 "status": status,
                 "message": report.message,
                 "started_at": self.started_at,

@@ -43,8 +43,9 @@ class Chunk:
     ----------
     readings : pandas.DataFrame
         Columns ``mpvbench._schema.READER_COLUMNS``: ``system_id`` (str, or a categorical of
-        str), ``ts`` (datetime64, UTC), ``p_w``, ``e_wh``, ``temp_c``, ``interval_s`` (float64,
-        NaN where absent), ``source_row`` (int64, 1-based line number of the raw file).
+        str), ``ts`` (datetime64, UTC), ``p_w``, ``e_wh``, ``temp_c``, ``interval_s``,
+        ``n_samples`` (float64, NaN where absent), ``source_row`` (int64, 1-based line number of
+        the raw file).
     rejects : pandas.DataFrame
         Columns ``source_row`` (int64), ``raw`` (str, the raw text of the row), ``reason`` (str,
         naming the field), ``system_id`` (str or None).
@@ -54,15 +55,24 @@ class Chunk:
     rows_joined : int
         Raw rows accepted without a reading of their own, because their values were joined onto
         readings of another file (the MPVBench ``t_celsius`` cells). Accounting per chunk:
-        ``rows_read == len(readings) + rows_joined + len(rejects) + rows_skipped``.
+        ``rows_read == len(readings) + rows_joined + rows_combined + len(rejects) +
+        rows_skipped``.
     rows_skipped : int
         Raw rows that the reader recognises as not-data and skips by a documented rule (a
         Tasmota ``STATE`` or ``LWT`` message, a Shelly event without power): counted, not
         quarantined as faults.
     rows_held : int
-        Unterminated last lines held back because the file may still be being written (see
-        ``docs/formats.md``, "Files still being written"): not read, not part of ``rows_read``;
-        the file must be read again once it is complete.
+        Lines held back because the file may still be being written (see ``docs/formats.md``,
+        "Files still being written"): an unterminated last line, or the samples of a polled
+        device's last interval. Not read, not part of ``rows_read``; the file must be read again
+        once it is complete.
+    rows_combined : int
+        Raw rows accepted as further samples of one device interval, combined into the reading
+        of the interval's first row (see :mod:`mpvbench.ingest.readers._polled`).
+    device : DeviceStamps or None
+        Set by readers of polled devices, consumed by
+        :func:`~mpvbench.ingest.readers._polled.combine_samples`: what each reading's stamp
+        says about its device interval. None in the chunks handed to the pipeline.
     """
 
     readings: pd.DataFrame
@@ -71,6 +81,8 @@ class Chunk:
     rows_joined: int = 0
     rows_skipped: int = 0
     rows_held: int = 0
+    rows_combined: int = 0
+    device: Any = None
 
 
 Reader = Callable[[Path, ReadContext], Iterator[Chunk]]

@@ -95,6 +95,13 @@ def _float_column(x: np.ndarray) -> pa.Array:
     return pa.array(x, pa.float64(), from_pandas=True)
 
 
+def _count_column(x: np.ndarray) -> pa.Array:
+    """Counts held as float64 (NaN: absent) as an int64 Arrow column, NaN as null."""
+    if not len(x) or (np.isnan(x[0]) and np.isnan(x).all()):
+        return pa.nulls(len(x), pa.int64())
+    return pa.array(x, pa.float64(), from_pandas=True).cast(pa.int64())
+
+
 def _years(ts_us: np.ndarray) -> np.ndarray:
     """Calendar year (UTC) of microsecond stamps."""
     return ts_us.astype("datetime64[us]").astype("datetime64[Y]").astype(np.int64) + 1970
@@ -141,6 +148,7 @@ def compact(
         "rows_joined": getattr(chunk, "rows_joined", 0),
         "rows_skipped": getattr(chunk, "rows_skipped", 0),
         "rows_held": getattr(chunk, "rows_held", 0),
+        "rows_combined": getattr(chunk, "rows_combined", 0),
         "rejects": chunk.rejects,
         "cols": None,
         "sid_codes": None,
@@ -156,6 +164,13 @@ def compact(
         }
         for col in VALUE_COLUMNS:
             cols[col] = np.asarray(df[col], dtype=np.float64)
+        # optional: a reader of no polled device may leave it out
+        n = len(df)
+        cols["n_samples"] = (
+            np.asarray(df["n_samples"], dtype=np.float64)
+            if "n_samples" in df
+            else np.full(n, np.nan)
+        )
         if inverted:  # systems.toml invert_power: the meter counts generation as negative
             flip = np.isin(out["sid_uniques"], list(inverted))[codes]
             if flip.any():
@@ -296,6 +311,7 @@ class PartWriter:
         }
         for col in VALUE_COLUMNS:  # NaN (absent) is stored as null
             arrays[col] = _float_column(cols[col])
+        arrays["n_samples"] = _count_column(cols["n_samples"])
         arrays["source_format"] = const_column(self.fmt, n, dictionary=True)
         arrays["source_file"] = const_column(self.source_file, n, dictionary=True)
         arrays["source_row"] = pa.array(cols["source_row"], pa.int64())

@@ -351,9 +351,11 @@ class _Ingest:
             raise StoreWriteError(self.root_store, exc) from exc
         state.report.system_ids = sorted(state.keys.systems)
         if state.report.rows_held:
+            n = state.report.rows_held
             held = (
-                "its last line is unterminated (the file is still being written): held back, "
-                "and the file is read again by the next ingest"
+                f"{n} line{'s' if n > 1 else ''} held back while the file is still being "
+                "written (an unterminated last line, or the samples of a polled device's last "
+                "interval): the next ingest reads the file again"
             )
             state.report.message = (
                 f"{state.report.message}; {held}" if state.report.message else held
@@ -365,8 +367,9 @@ class _Ingest:
         """Count one written chunk (see :meth:`PartWriter.add`) and de-duplicate its rows."""
         report = state.report
         report.rows_read += info["rows_read"]
-        report.rows_accepted += info["rows_joined"]
+        report.rows_accepted += info["rows_joined"] + info.get("rows_combined", 0)
         report.rows_joined += info["rows_joined"]
+        report.rows_combined += info.get("rows_combined", 0)
         report.rows_skipped += info.get("rows_skipped", 0)
         report.rows_held += info.get("rows_held", 0)
         if len(info["rejects"]):

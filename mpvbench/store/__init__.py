@@ -394,6 +394,7 @@ class Store:
                  d AS (SELECT ingest_id, source_file, count(*) AS n FROM duplicates GROUP BY 1, 2)
             SELECT i.path, i.ingest_id, i.rows_read, i.rows_accepted, i.rows_quarantined,
                    i.rows_duplicate, i.rows_joined, coalesce(i.rows_skipped, 0) AS rows_skipped,
+                   coalesce(i.rows_combined, 0) AS rows_combined,
                    coalesce(r.n, 0) AS stored_r, coalesce(q.n, 0) AS stored_q,
                    coalesce(d.n, 0) AS stored_d
             FROM ingests i
@@ -410,15 +411,16 @@ class Store:
                 problems.append(
                     f"{row.path}: rows read != accepted + quarantined + duplicates + skipped"
                 )
+            own = row.rows_accepted - row.rows_joined - row.rows_combined  # readings of its own
             if (row.stored_r, row.stored_q, row.stored_d) != (
-                row.rows_accepted - row.rows_joined,
+                own,
                 row.rows_quarantined,
                 row.rows_duplicate,
             ):
                 problems.append(
                     f"{row.path}: stored rows ({row.stored_r}, {row.stored_q}, {row.stored_d}) "
-                    f"differ from the manifest ({row.rows_accepted - row.rows_joined}, "
-                    f"{row.rows_quarantined}, {row.rows_duplicate})"
+                    f"differ from the manifest ({own}, {row.rows_quarantined}, "
+                    f"{row.rows_duplicate})"
                 )
         orphan_rows = self.sql(
             "SELECT count(*) AS n FROM readings WHERE ingest_id NOT IN (SELECT ingest_id FROM ingests)"

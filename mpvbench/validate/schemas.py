@@ -182,6 +182,12 @@ READINGS = pa.DataFrameSchema(
             pa.Check.gt(0.0),
             nullable=True,
         ),
+        "n_samples": _col(
+            "Int64",
+            "Polled samples combined into the reading, one device interval [-]; null: one raw row.",
+            pa.Check.ge(2),
+            nullable=True,
+        ),
         "source_format": _text("Raw format the reading came from (mpvbench, shelly-gen1, ...)."),
         "source_file": _text("Raw file, relative to the ingested folder."),
         "source_row": _col("Int64", "1-based line number in the raw file [-].", pa.Check.ge(1)),
@@ -295,6 +301,12 @@ INGESTS = pa.DataFrameSchema(
         "rows_joined": _col("Int64", "Accepted rows joined onto another file's rows [-].", _COUNT),
         "rows_skipped": _col(
             "Int64", "Rows skipped as not-data by the reader's rule [-].", _COUNT, nullable=True
+        ),
+        "rows_combined": _col(
+            "Int64",
+            "Accepted rows combined as samples into another row's reading [-].",
+            _COUNT,
+            nullable=True,
         ),
         "status": _text("Outcome of the file.", isin=INGEST_STATUS),
         "message": _note("What happened, where not ok."),

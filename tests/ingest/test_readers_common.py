@@ -24,12 +24,15 @@ from mpvbench.ingest.readers._common import (
 def collect(reader, path: Path, ctx: ReadContext, *, accounting: bool = True):
     """Run a reader; return (readings, rejects, rows_read, chunks), checking per-chunk accounting.
 
-    ``rows_read == len(readings) + rows_joined + len(rejects) + rows_skipped`` always; ``accounting=True`` also
-    requires ``rows_joined == 0`` (every reader but MPVBench t_celsius files).
+    ``rows_read == len(readings) + rows_joined + rows_combined + len(rejects) + rows_skipped``
+    always; ``accounting=True`` also requires ``rows_joined == 0`` (every reader but MPVBench
+    t_celsius files).
     """
     chunks = list(reader(path, ctx))
     for c in chunks:
-        assert c.rows_read == len(c.readings) + c.rows_joined + len(c.rejects) + c.rows_skipped
+        assert c.rows_read == (
+            len(c.readings) + c.rows_joined + c.rows_combined + len(c.rejects) + c.rows_skipped
+        )
         if accounting:
             assert c.rows_joined == 0
     readings = pd.concat([c.readings for c in chunks], ignore_index=True) if chunks else None
@@ -232,7 +235,10 @@ def test_corrupted_files_never_raise_unexpected(tmp_path_factory):
                 continue  # a whole-file problem, reported by name (e.g. header destroyed)
             total = sum(c.rows_held for c in chunks)  # an unterminated last line held back
             for c in chunks:
-                assert c.rows_read == len(c.readings) + len(c.rejects) + c.rows_skipped
+                # rows_combined: polled samples of one device interval (Shelly stamps)
+                assert c.rows_read == (
+                    len(c.readings) + c.rows_combined + len(c.rejects) + c.rows_skipped
+                )
                 assert c.rows_joined == 0
                 assert c.rejects.reason.map(lambda r: isinstance(r, str) and r != "").all()
                 assert c.readings.ts.notna().all() and c.readings.p_w.notna().all()

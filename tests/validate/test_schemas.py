@@ -67,6 +67,7 @@ def _readings(n: int = 6) -> pd.DataFrame:
             "e_wh": pa.array([None] * n, pa.float64()),
             "temp_c": np.full(n, 20.0),
             "interval_s": pa.array([None] * n, pa.float64()),
+            "n_samples": pa.array([None] * n, pa.int64()),
             "source_format": pa.array(["x"] * n).dictionary_encode(),
             "source_file": pa.array(["f.csv"] * n).dictionary_encode(),
             "source_row": pa.array(range(2, n + 2), pa.int64()),

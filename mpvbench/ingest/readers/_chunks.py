@@ -82,8 +82,13 @@ class ChunkBuilder:
             self.reasons[i] = reasons[i] or "unreadable row"
         self.bad |= mask
 
-    def build(self, **columns: Any) -> Chunk:
-        """Chunk with readings = good rows (``columns`` aligned with ``rows``) and all rejects."""
+    def build(self, *, device: Any = None, **columns: Any) -> Chunk:
+        """Chunk with readings = good rows (``columns`` aligned with ``rows``) and all rejects.
+
+        ``device`` (a :class:`~mpvbench.ingest.readers._polled.DeviceStamps` aligned with
+        ``rows``) goes with the readings it describes, for the samples of polled devices to be
+        combined.
+        """
         from mpvbench.ingest._types import Chunk
 
         pairing = self.pairing
@@ -112,11 +117,15 @@ class ChunkBuilder:
         else:
             sid, rows = self.system_id[ok], self.block.line_no[self.rows[ok]]
         readings = make_readings(system_id=sid, source_row=rows, **cols)
+        if device is not None and not all_ok:
+            device = device.take(np.flatnonzero(ok))
         if pairing is not None and pairing.released:
             extra = pd.DataFrame([r["reading"] for r in pairing.released])[readings.columns]
             extra["ts"] = extra["ts"].astype("datetime64[ns, UTC]")
             pairing.released = []
             readings = pd.concat([readings, extra], ignore_index=True).astype(readings.dtypes)
+            if device is not None:  # released rows are local wall times: stamps of their own
+                device = device.padded(len(readings))
         bad_idx = np.flatnonzero(self.bad)
         pos = np.concatenate([self.rows[bad_idx], np.asarray(self._extra_pos, dtype=np.int64)])
         reasons = [self.reasons[i] for i in bad_idx] + self._extra_reason
@@ -141,4 +150,5 @@ class ChunkBuilder:
             rows_read=len(readings) + len(rejects) + self.rows_skipped,
             rows_skipped=self.rows_skipped,
             rows_held=self.block.held,
+            device=device,
         )

@@ -34,6 +34,7 @@ def make_readings(
     e_wh: Any = None,
     temp_c: Any = None,
     interval_s: Any = None,
+    n_samples: Any = None,
 ) -> pd.DataFrame:
     """Assemble a readings frame in ``READER_COLUMNS`` order with the contract's dtypes."""
     p = np.asarray(p_w, dtype=np.float64)
@@ -67,6 +68,7 @@ def make_readings(
         "e_wh": _col(e_wh),
         "temp_c": _col(temp_c),
         "interval_s": _col(interval_s),
+        "n_samples": _col(n_samples),
         "source_row": np.asarray(source_row, dtype=np.int64),
     }
     # Built in READER_COLUMNS order, without a reindexing copy.

@@ -200,7 +200,7 @@ def _split_block(buf: bytes, first_line: int) -> tuple[LineBlock, int]:
     return block.subset(idx), len(nl)
 
 
-def _may_grow(path: Path) -> bool:
+def may_grow(path: Path) -> bool:
     """True for a plain (not gzip) file modified less than SETTLE_S ago."""
     try:
         with open(path, "rb") as fh:
@@ -284,7 +284,7 @@ def iter_line_blocks(
                     last = buf.rfind(b"\n") + 1
                     if buf[last:].strip(b"\r") == b"":
                         buf = buf[:last]  # a blank last line: nothing to hold back
-                    elif _may_grow(path) and len(buf) - last <= MAX_LINE_BYTES:
+                    elif may_grow(path) and len(buf) - last <= MAX_LINE_BYTES:
                         buf, held = buf[:last], 1
                     else:
                         buf += b"\n"

@@ -32,6 +32,7 @@ from mpvbench.ingest.readers._common import (
     localize_rows,
     parse_time_strings,
 )
+from mpvbench.ingest.readers._polled import DeviceStamps
 
 __all__ = [
     "SKIP",
@@ -69,6 +70,13 @@ class Record:
         Why the row is rejected although it parsed (first failure wins), e.g. a missing power.
     raw_ts : str or None
         The numeric stamp as written in the file (for a reason, when it is rejected).
+    device_interval_s : float
+        The device interval the stamp names [s] when it is the device's own coarse stamp
+        (Shelly ``aenergy.minute_ts``: 60), NaN for a stamp of the row's own time.
+    device_energy_wh : float
+        The device's own energy of that interval [Wh], NaN where absent.
+    line_key : int
+        Hash of the raw line (a line written twice is a duplicate, not a second sample).
     """
 
     system_id: str | None
@@ -80,6 +88,9 @@ class Record:
     temp_c: float = math.nan
     reason: str | None = None
     raw_ts: str | None = None
+    device_interval_s: float = math.nan
+    device_energy_wh: float = math.nan
+    line_key: int = 0
 
 
 def loads(text: bytes) -> tuple[Any, str | None]:
@@ -266,4 +277,12 @@ def records_chunk(
         pairing=pairing,
     )
     b.fail(lbad, lreasons)
-    return b.build(ts=ts, p_w=p_w, e_wh=e_wh, temp_c=temp_c)
+    device = None
+    dev_iv = np.array([r.device_interval_s for r in recs], dtype=np.float64)
+    if np.isfinite(dev_iv).any():
+        device = DeviceStamps(
+            dev_iv,
+            np.array([r.device_energy_wh for r in recs], dtype=np.float64),
+            np.array([r.line_key for r in recs], dtype=np.int64),
+        )
+    return b.build(ts=ts, p_w=p_w, e_wh=e_wh, temp_c=temp_c, device=device)

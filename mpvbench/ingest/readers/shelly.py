@@ -48,6 +48,7 @@ from mpvbench.ingest.readers._common import (
     struct_field,
     to_float,
 )
+from mpvbench.ingest.readers._polled import DeviceStamps, combine_samples, line_keys
 from mpvbench.ingest.readers._records import (
     SKIP,
     DeviceResolver,
@@ -76,6 +77,11 @@ GEN1_VARIABLE_MAP = {
 
 #: Earliest plausible ``unixtime`` (2000-01-01T00:00:00Z) [s].
 MIN_PLAUSIBLE_UNIXTIME = 946_684_800
+#: The device interval of a Gen1 ``unixtime`` (whole seconds) [s].
+UNIXTIME_INTERVAL_S = 1.0
+#: The device interval of a Gen1 ``meters[0].timestamp`` (the minute of the last counter value)
+#: [s].
+METER_TIMESTAMP_INTERVAL_S = 60.0
 
 _METER = pa.struct(
     [
@@ -114,9 +120,15 @@ def read_shelly_gen1(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     Yields
     ------
     Chunk
-        One row per non-blank line: a reading or a reject.
+        One row per non-blank line: a reading or a reject. Statuses polled faster than the
+        device's stamp (two per ``unixtime`` second) are combined into one reading of that
+        second (:func:`~mpvbench.ingest.readers._polled.combine_samples`).
     """
     path = Path(path)
+    yield from combine_samples(_gen1_chunks(path, ctx), path)
+
+
+def _gen1_chunks(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     first = True  # first chunk with parsed rows (see map_devices)
     pairing = DstPairing()
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows):
@@ -201,7 +213,25 @@ def read_shelly_gen1(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             pairing=pairing,
         )
         b.fail(lbad, lreasons)
-        yield b.build(ts=ts, p_w=p_w * p_factor, e_wh=e_raw * e_factor, temp_c=temp_c * t_factor)
+        # both stamps are the device's own and coarser than a fast poll: whole seconds
+        # (unixtime), the minute of the last counter value (meters[0].timestamp)
+        interval = np.where(
+            use_utc & (unixtime == np.floor(unixtime)),
+            UNIXTIME_INTERVAL_S,
+            np.where(use_local, METER_TIMESTAMP_INTERVAL_S, np.nan),
+        )
+        device = DeviceStamps(
+            interval,
+            np.full(n, np.nan),
+            line_keys([block.data[block.starts[i] : block.ends[i]] for i in good]),
+        )
+        yield b.build(
+            ts=ts,
+            p_w=p_w * p_factor,
+            e_wh=e_raw * e_factor,
+            temp_c=temp_c * t_factor,
+            device=device,
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -230,6 +260,8 @@ GEN2_COMPONENTS = {
 GEN2_VARIABLE_MAP = GEN2_COMPONENTS
 _KINDS = ("switch", "pm1", "em1", "em")
 _PHASES = ("a", "b", "c")
+#: The device interval of ``aenergy.minute_ts``: the device's last complete minute [s].
+MINUTE_TS_INTERVAL_S = 60.0
 #: Methods of notification frames that carry status; other methods (``NotifyEvent``, requests)
 #: are skipped rows.
 STATUS_METHODS = ("NotifyStatus", "NotifyFullStatus")
@@ -363,9 +395,28 @@ def _topic_device(topic: str) -> str | None:
 SKIPPED_TOPIC_MARKERS = ("/online", "/debug/", "/command", "/rpc")
 
 
+def _minute_energy_wh(view: dict, parts: list, invert: bool) -> float:
+    """The energy of the device's last complete minute [Wh]: ``by_minute[0]`` [mWh] of the
+    counters read (summed over the channels), NaN where a status lacks it."""
+    total = 0.0
+    for _, _, ec, ek, rc, rk in parts:
+        comp, key = (rc, rk) if invert else (ec, ek)
+        if not key.endswith(".total"):
+            return math.nan  # meters (em1data, emdata) keep no per-minute energy here
+        by_minute = _get(view.get(comp), key[: -len(".total")] + ".by_minute")
+        if not isinstance(by_minute, list) or not by_minute:
+            return math.nan
+        try:
+            total += as_number(by_minute[0])
+        except ValueError:
+            return math.nan
+    return total / 1000.0
+
+
 def _parse_gen2_line(
     line: bytes, state: _Gen2State, resolve: DeviceResolver
 ) -> Record | str | object:
+    raw_line = line
     topic = None
     if line[:1] != b"{":
         head, _, payload = line.partition(b" ")
@@ -427,7 +478,12 @@ def _parse_gen2_line(
     minute_ts = _get(view.get(comp0), "aenergy.minute_ts")
     rec = Record(sid, p_w, e_wh=e_wh, temp_c=temp_c, ts_field=ts_field)
     if ts is None and minute_ts is not None and kind != "overlay":
+        # the device's own stamp: the first second of its last complete minute, which every
+        # poll within the next minute repeats (docs/formats.md, "Polled devices")
         ts, rec.ts_field = minute_ts, "aenergy.minute_ts"
+        rec.device_interval_s = MINUTE_TS_INTERVAL_S
+        rec.device_energy_wh = _minute_energy_wh(view, parts, invert)
+        rec.line_key = hash(raw_line)
     if ts is None:
         rec.reason = "fields 'ts' and 'aenergy.minute_ts': missing"
     elif isinstance(ts, str):
@@ -455,9 +511,15 @@ def read_shelly_gen2(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     ------
     Chunk
         One row per non-blank line: a reading, a reject, or a skipped row (events, frames
-        without power for the system's channel, MQTT ``online``/``rpc`` topics).
+        without power for the system's channel, MQTT ``online``/``rpc`` topics). Statuses
+        stamped by ``aenergy.minute_ts`` that repeat one device minute are combined into one
+        reading of that minute (:func:`~mpvbench.ingest.readers._polled.combine_samples`).
     """
     path = Path(path)
+    yield from combine_samples(_gen2_chunks(path, ctx), path)
+
+
+def _gen2_chunks(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     state = _Gen2State()
     resolve = DeviceResolver(ctx, path)
     pairing = DstPairing()
