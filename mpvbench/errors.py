@@ -10,6 +10,7 @@ from __future__ import annotations
 __all__ = [
     "MpvbenchError",
     "IngestError",
+    "NoSystemError",
     "SchemaError",
     "ConfigError",
     "StoreError",
@@ -25,6 +26,10 @@ class MpvbenchError(Exception):
 
 class IngestError(MpvbenchError):
     """A raw file cannot be read or mapped to a system."""
+
+
+class NoSystemError(IngestError):
+    """A raw file belongs to no system: no ``files`` pattern, folder or device id maps it."""
 
 
 class SchemaError(MpvbenchError):

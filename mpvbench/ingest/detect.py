@@ -13,6 +13,7 @@ import re
 from pathlib import Path
 
 from mpvbench.ingest.readers._common import open_binary, read_head
+from mpvbench.ingest.readers._csv import base_column
 
 __all__ = [
     "detect_format",
@@ -72,7 +73,7 @@ def _csv_kind(header: str) -> str | None:
         fields = next(csv.reader([header]))
     except (csv.Error, StopIteration):
         return None
-    names = {f.strip().lower() for f in fields}
+    names = {base_column(f).lower() for f in fields}
     if {"date/time utc", "active energy wh"} <= names:
         return "shelly-em-csv"
     if {"entity_id", "state", "last_changed"} <= names:
@@ -100,13 +101,15 @@ def detect_format(path: Path) -> str | None:
     return explain_format(path)[0]
 
 
-#: Byte-order marks of encodings the readers do not read (they read UTF-8).
+#: Byte-order marks of encodings the readers do not read (they read UTF-8, and UTF-16 with a
+#: byte-order mark, which :func:`~mpvbench.ingest.readers._lines.open_binary` decodes).
 _FOREIGN_BOMS = {
     b"\xff\xfe\x00\x00": "UTF-32 LE",
     b"\x00\x00\xfe\xff": "UTF-32 BE",
-    b"\xff\xfe": "UTF-16 LE",
-    b"\xfe\xff": "UTF-16 BE",
 }
+#: The first line PowerShell 5.1's ``Export-Csv`` writes before the header (without
+#: ``-NoTypeInformation``): ``#TYPE System.Management.Automation.PSCustomObject``.
+PS_TYPE_LINE = b"#TYPE "
 
 
 def explain_format(path: Path) -> tuple[str | None, str | None]:
@@ -146,7 +149,10 @@ def explain_format(path: Path) -> tuple[str | None, str | None]:
         k = head[:1024]
         half = max(1, len(k) // 2)
         if max(k[1::2].count(0), k[0::2].count(0)) > 0.4 * half:
-            return None, "UTF-16 text without byte-order mark (NUL bytes): save it as UTF-8"
+            return None, (
+                "UTF-16 text without byte-order mark (NUL bytes): save it as UTF-8 or as "
+                "UTF-16 with a byte-order mark"
+            )
         return None, "binary content (NUL bytes in the first KB), not a text log"
     try:
         fmt = _sniff(name, head)
@@ -169,6 +175,8 @@ def _sniff(name: str, head: bytes) -> str | None:
     if len(head) == SNIFF_BYTES and len(lines) > 1:
         lines = lines[:-1]  # the last line may be cut
     lines = [ln for ln in lines if ln]
+    if lines and lines[0].startswith(PS_TYPE_LINE):
+        lines = lines[1:]  # PowerShell's type line before a CSV header
     if not lines:
         return None
     first = lines[0].decode("utf-8", errors="replace")

@@ -118,7 +118,7 @@ def test_resolve_format_forces_the_systems_format_however_matched(tmp_path):
     [
         ("deep.jsonl", b"[" * 100_000 + b"]" * 100_000 + b"\n", "not a supported format"),
         ("deep2.jsonl", b'{"a":' * 50_000 + b"1" + b"}" * 50_000 + b"\n", "nested too deeply"),
-        ("u16.csv", "timestamp,power\n1,2\n".encode("utf-16"), "UTF-16 LE text (byte-order mark)"),
+        ("u32.csv", "timestamp,power\n1,2\n".encode("utf-32"), "UTF-32 LE text (byte-order mark)"),
         ("u16nobom.csv", "timestamp,power\n1,2\n".encode("utf-16-le"), "UTF-16 text without"),
         ("bin.log", b"tele/p/SENSOR {}\n\x00\x01\x02" * 10, "binary content (NUL bytes"),
         ("empty.log", b"", "empty file"),
@@ -132,6 +132,22 @@ def test_unreadable_files_have_a_reason_not_a_traceback(tmp_path, name, data, re
     fmt, why = explain_format(p)
     assert fmt is None and why.startswith(reason) or reason in why
     assert detect_format(p) is None
+
+
+@pytest.mark.parametrize("encoding", ["utf-16-le", "utf-16-be"])
+def test_utf16_with_a_byte_order_mark_is_read_as_text(tmp_path, encoding):
+    """Windows PowerShell 5.1's ``Out-File`` and ``>`` write UTF-16 LE with a mark (CRLF)."""
+    from mpvbench.ingest.readers._common import raw_lines, text_encoding
+
+    text = "timestamp,power,Ws,relay,temperature\r\n2024-05-01T10:00:00Z,312.4,311.9,true,24.1\r\n"
+    bom = "\ufeff".encode(encoding)
+    p = tmp_path / "plug.csv"
+    p.write_bytes(bom + text.encode(encoding))
+    assert detect_format(p) == "mystrom-csv"
+    assert text_encoding(p) == encoding.upper().replace("UTF-16-", "UTF-16 ")
+    assert raw_lines(p, {2}) == {2: "2024-05-01T10:00:00Z,312.4,311.9,true,24.1"}
+    (tmp_path / "plain.csv").write_text(text)
+    assert text_encoding(tmp_path / "plain.csv") is None
 
 
 def test_non_utf8_file_name(tmp_path):

@@ -17,6 +17,7 @@ from mpvbench.ingest.readers._chunks import (
     ChunkBuilder,
 )
 from mpvbench.ingest.readers._csv import (
+    drop_header_repeats,
     read_csv_block,
     split_header,
 )
@@ -46,6 +47,7 @@ from mpvbench.ingest.readers._lines import (
     overlong_reason,
     raw_lines,
     read_head,
+    text_encoding,
 )
 from mpvbench.ingest.readers._tz import (
     DstPairing,
@@ -71,6 +73,7 @@ __all__ = [
     "LineBlock",
     "open_binary",
     "read_head",
+    "text_encoding",
     "raw_lines",
     "field_of",
     "iter_line_blocks",
@@ -87,6 +90,7 @@ __all__ = [
     "nonfinite_text",
     "combine_reasons",
     "split_header",
+    "drop_header_repeats",
     "read_csv_block",
     "read_json_block",
     "struct_field",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -17,11 +18,16 @@ from mpvbench.ingest.readers._lines import LineBlock, iter_line_blocks, overlong
 def split_header(path: Path, *, delimiter: str = ",", skip_lines: int = 0) -> tuple[list[str], int]:
     """Column names of a delimited file and the physical line number of its header line.
 
-    The header is the first non-blank line after ``skip_lines``.
+    The header is the first non-blank line after ``skip_lines``, after a ``#TYPE ...`` line
+    that Windows PowerShell 5.1's ``Export-Csv`` writes before it (not a row).
     """
     import csv
 
     for block in iter_line_blocks(path, chunk_rows=64, skip_lines=skip_lines):
+        if len(block) and block.text(0).startswith("#TYPE "):  # only before the header
+            if len(block) == 1:
+                continue
+            block = block.subset(np.arange(1, len(block)))
         if block.overlong and (not len(block) or block.overlong[0][0] < block.line_no[0]):
             raise IngestError(f"{path}: header line {overlong_reason(block.overlong[0][2])}")
         if not len(block):
@@ -131,6 +137,33 @@ def read_csv_block(
     if table.num_rows != len(good):
         return _read_csv_lines(block, names, delimiter=delimiter, columns=columns)
     return table, good, bad, reasons
+
+
+#: A channel or phase appended to a column name by Shelly EM downloads: ``(1)``, ``(A)``.
+_CHANNEL_SUFFIX = re.compile(r"\s*\((?:\d+|[abc])\)$", re.IGNORECASE)
+
+
+def base_column(name: str) -> str:
+    """A column name without the channel a Shelly EM download appends (``Active energy Wh (1)``
+    -> ``Active energy Wh``)."""
+    return _CHANNEL_SUFFIX.sub("", name.strip())
+
+
+def drop_header_repeats(
+    table: pa.Table, good: np.ndarray, column: str
+) -> tuple[pa.Table, np.ndarray, np.ndarray]:
+    """Take out the lines that repeat the header (files concatenated, ``cat a.csv b.csv``):
+    those whose ``column`` holds the column's own name. Returns the table and positions of the
+    other lines, and the positions of the repeated headers (skipped rows, not data)."""
+    import pyarrow.compute as pc
+
+    if not table.num_rows:
+        return table, good, np.array([], dtype=np.int64)
+    values = table.column(column)
+    repeated = pc.fill_null(pc.equal(values, column), False).to_numpy(zero_copy_only=False)
+    if not repeated.any():
+        return table, good, np.array([], dtype=np.int64)
+    return table.filter(pa.array(~repeated)), good[~repeated], good[repeated]
 
 
 def _odd_quotes(block: LineBlock) -> np.ndarray:

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mpvbench.errors import IngestError
+from mpvbench.errors import NoSystemError
 
 
 def _norm_device(device: str) -> str:
@@ -49,7 +49,7 @@ def map_devices(
 
     Raises
     ------
-    IngestError
+    NoSystemError
         When ``ctx.system_id`` is None and either systems.toml lists no device ids at all, or the
         file's first rows name no device.
     """
@@ -63,7 +63,7 @@ def map_devices(
         return np.full(n, ctx.system_id, dtype=object), np.zeros(n, dtype=bool), [None] * n
     dmap = device_map(ctx.systems)
     if not dmap or (devices is None and first and n > 0):
-        raise IngestError(
+        raise NoSystemError(
             f"{path}: no system for this file: it matches no 'files' pattern in systems.toml, is not "
             "under raw/<system_id>/, and "
             + ("no system lists device_ids" if not dmap else "its rows name no device id")

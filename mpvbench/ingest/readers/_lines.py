@@ -1,7 +1,13 @@
-"""Line blocks: gzip-aware streaming of whole physical lines, line length cap, growing files."""
+"""Line blocks: gzip-aware streaming of whole physical lines, line length cap, growing files.
+
+Every reader, the format detection and the raw text of rejected rows open files through
+:func:`open_binary`: gzip is decompressed (recognised by its magic bytes) and UTF-16 text with a
+byte-order mark is decoded to UTF-8, so all of them see the same lines, numbered alike.
+"""
 
 from __future__ import annotations
 
+import codecs
 import gzip
 import io
 import time
@@ -25,14 +31,71 @@ RAW_PREFIX_BYTES = 200
 SETTLE_S = 60.0
 
 
-def open_binary(path: Path) -> io.BufferedIOBase:
-    """Open ``path`` for binary reading, decompressing gzip (detected by its magic bytes)."""
+#: Byte-order marks of UTF-16 text, which is decoded and read as UTF-8 (Windows PowerShell 5.1's
+#: ``Out-File`` and ``>`` write UTF-16 LE with a mark). UTF-32 marks are checked first.
+UTF16_BOMS = {b"\xff\xfe": "utf-16-le", b"\xfe\xff": "utf-16-be"}
+_UTF32_BOMS = (b"\xff\xfe\x00\x00", b"\x00\x00\xfe\xff")
+
+
+class _Utf16AsUtf8(io.RawIOBase):
+    """A binary stream of UTF-16 text (after its byte-order mark) as UTF-8 bytes, decoded in
+    bounded pieces. The mark becomes the UTF-8 mark (which the readers drop); line numbers are
+    unchanged. Undecodable code units (a lone surrogate, an odd last byte) become U+FFFD."""
+
+    def __init__(self, raw: io.BufferedIOBase, encoding: str):
+        self._raw = raw
+        self._decoder = codecs.getincrementaldecoder(encoding)(errors="replace")
+        self._buffer = b"\xef\xbb\xbf"
+        self._eof = False
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b) -> int:
+        while not self._buffer and not self._eof:
+            piece = self._raw.read(1 << 20)
+            self._eof = not piece
+            self._buffer = self._decoder.decode(piece, final=self._eof).encode("utf-8")
+        n = min(len(b), len(self._buffer))
+        b[:n] = self._buffer[:n]
+        self._buffer = self._buffer[n:]
+        return n
+
+    def close(self) -> None:
+        self._raw.close()
+        super().close()
+
+
+def text_encoding(path: Path) -> str | None:
+    """``"UTF-16 LE"`` or ``"UTF-16 BE"`` for a file (or gzip stream) of UTF-16 text with a
+    byte-order mark, which the readers decode; None otherwise."""
+    with _open_raw(path) as fh:
+        head = fh.read(4)
+    if head.startswith(_UTF32_BOMS):
+        return None
+    enc = UTF16_BOMS.get(head[:2])
+    return enc.upper().replace("UTF-16-", "UTF-16 ") if enc else None
+
+
+def _open_raw(path: Path) -> io.BufferedIOBase:
     path = Path(path)
     with open(path, "rb") as fh:
         magic = fh.read(2)
     if magic == GZIP_MAGIC:
         return gzip.open(path, "rb")  # type: ignore[return-value]
     return open(path, "rb")
+
+
+def open_binary(path: Path) -> io.BufferedIOBase:
+    """Open ``path`` for binary reading, decompressing gzip (detected by its magic bytes) and
+    decoding UTF-16 text with a byte-order mark to UTF-8 (:data:`UTF16_BOMS`)."""
+    fh = _open_raw(path)
+    head = fh.peek(4)[:4] if hasattr(fh, "peek") else b""
+    enc = None if head.startswith(_UTF32_BOMS) else UTF16_BOMS.get(head[:2])
+    if enc is None:
+        return fh
+    fh.read(2)  # the mark
+    return io.BufferedReader(_Utf16AsUtf8(fh, enc), buffer_size=1 << 16)
 
 
 def raw_lines(path: Path, rows: set[int] | Sequence[int]) -> dict[int, str]:

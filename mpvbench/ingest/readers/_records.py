@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from mpvbench.errors import ConfigError, IngestError
+from mpvbench.errors import ConfigError, NoSystemError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
@@ -158,7 +158,7 @@ class DeviceResolver:
 
         Raises
         ------
-        IngestError
+        NoSystemError
             When the file has no system and systems.toml lists no device ids at all.
         """
         self.seen += 1
@@ -176,7 +176,7 @@ class DeviceResolver:
         return sid, None
 
     def _fail(self, why: str) -> None:
-        raise IngestError(
+        raise NoSystemError(
             f"{self.path}: no system for this file: it matches no 'files' pattern in "
             f"systems.toml, is not under raw/<system_id>/, and {why}"
         )

@@ -37,11 +37,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from mpvbench.errors import ConfigError, IngestError
+from mpvbench.errors import ConfigError, NoSystemError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
     DstPairing,
+    drop_header_repeats,
     iter_line_blocks,
     localize_rows,
     parse_time_strings,
@@ -50,6 +51,7 @@ from mpvbench.ingest.readers._common import (
     split_header,
     to_float,
 )
+from mpvbench.ingest.readers._csv import base_column
 
 __all__ = ["read_generic_csv", "read_shelly_em_csv", "MAPPING_KEYS", "SHELLY_EM_CSV"]
 
@@ -107,12 +109,26 @@ def read_generic_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
 def read_shelly_em_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     """Read a Shelly EM / 3EM ``em_data.csv`` download: energy per interval -> mean power.
 
-    Header ``Date/time UTC,Active energy Wh,Returned energy Wh,Min V,Max V``; the mapping is
+    Header ``Date/time UTC,Active energy Wh,Returned energy Wh,Min V,Max V``, the energy columns
+    named with their channel or phase as the device's download names them
+    (``Active energy Wh (1)``, ``Returned energy Wh (2)``, ``(A)``); the mapping is
     :data:`SHELLY_EM_CSV` (keys of the system's ``[systems.<id>.csv]`` table override it, e.g.
     ``ts_marks`` or ``interval_s``).
     """
-    mapping = {**SHELLY_EM_CSV, **dict((ctx.options or {}).get("csv") or {})}
-    yield from _read_csv(Path(path), ctx, mapping, "Shelly em_data.csv")
+    path = Path(path)
+    mapping = dict(SHELLY_EM_CSV)
+    if ctx.system_id is not None:  # (without a system, _read_csv says so)
+        names, _ = split_header(path)
+        by_base = {}
+        for name in names:
+            by_base.setdefault(base_column(name), name)
+        for key, col in SHELLY_EM_CSV.items():
+            if key != "tz" and col in by_base:
+                mapping[key] = by_base[col]
+        if SHELLY_EM_CSV["e_interval_ret_wh"] not in by_base:
+            del mapping["e_interval_ret_wh"]  # a download without returned energy
+    mapping.update(dict((ctx.options or {}).get("csv") or {}))
+    yield from _read_csv(path, ctx, mapping, "Shelly em_data.csv")
 
 
 def _interval_of(stamps: pd.Series) -> float:
@@ -126,7 +142,7 @@ def _interval_of(stamps: pd.Series) -> float:
 
 def _read_csv(path: Path, ctx: ReadContext, mapping: dict, what: str) -> Iterator[Chunk]:
     if ctx.system_id is None:
-        raise IngestError(
+        raise NoSystemError(
             f"{path}: a {what} needs a system: match it with a 'files' pattern in systems.toml, "
             "or put it under raw/<system_id>/"
         )
@@ -171,7 +187,9 @@ def _read_csv(path: Path, ctx: ReadContext, mapping: dict, what: str) -> Iterato
         table, good, bad, reasons = read_csv_block(
             block, names, delimiter=delimiter, columns=list(dict.fromkeys(wanted.values()))
         )
+        table, good, repeated = drop_header_repeats(table, good, wanted["ts"])
         b = ChunkBuilder(block, good, ctx.system_id)
+        b.skip_lines(repeated)
         b.pairing = pairing
         b.reject_lines(bad, reasons)
         n = len(good)

@@ -19,11 +19,12 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from mpvbench.errors import IngestError
+from mpvbench.errors import IngestError, NoSystemError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
     device_map,
+    drop_header_repeats,
     field_of,
     iter_line_blocks,
     localize_rows,
@@ -83,14 +84,16 @@ def read_homeassistant(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
         if len(ents) == 1 and unmapped:
             single = next(iter(unmapped))
     elif not dmap:
-        raise IngestError(
+        raise NoSystemError(
             f"{path}: no system for this Home Assistant export: list its entity ids in systems.toml "
             "device_ids, or put the file under raw/<system_id>/"
         )
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows, skip_lines=header_line):
         table, good, bad, reasons = read_csv_block(block, names)
+        table, good, repeated = drop_header_repeats(table, good, _ENTITY)
         b = ChunkBuilder(block, good, ctx.system_id)
         b.reject_lines(bad, reasons)
+        b.skip_lines(repeated)
         n = len(good)
         ent = pd.Series(table.column(_ENTITY).to_pylist(), dtype=object)
         norm = ent.str.strip().str.lower()

@@ -26,6 +26,7 @@ from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest.readers._common import (
     ChunkBuilder,
     DstPairing,
+    drop_header_repeats,
     field_of,
     iter_line_blocks,
     localize_rows,
@@ -176,8 +177,10 @@ def read_mystrom_csv(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
     pairing = DstPairing()
     for block in iter_line_blocks(path, chunk_rows=ctx.chunk_rows, skip_lines=header_line):
         table, good, bad, reasons = read_csv_block(block, names, columns=used)
+        table, good, repeated = drop_header_repeats(table, good, time_col)
         builder = ChunkBuilder(block, good, ctx.system_id)
         builder.reject_lines(bad, reasons)
+        builder.skip_lines(repeated)
         devices = None
         if mac_col is not None:
             devices = pd.Series(table.column(mac_col).to_pylist(), dtype=object).replace("", None)
