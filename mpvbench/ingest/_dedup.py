@@ -120,22 +120,25 @@ class KeyIndex:
     def drop(self, owner: int) -> None:
         self.runs = [run for run in self.runs if run[0] != owner]
 
-    def lookup(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """For each ts: whether the key exists, and the stored value hash where it does."""
+    def lookup(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For each ts: whether the key exists, the stored value hash where it does, and the
+        owner of the key (-1: a committed file, else the position of this ingest's file)."""
         found = np.zeros(len(ts), dtype=bool)
         stored = np.zeros(len(ts), dtype=np.uint64)
+        owner = np.full(len(ts), -2, dtype=np.int64)
         if not len(ts) or not self.runs:
-            return found, stored
+            return found, stored, owner
         lo, hi = ts.min(), ts.max()
-        for _, run_ts, run_vh in self.runs:
+        for run_owner, run_ts, run_vh in self.runs:
             if run_ts[0] > hi or run_ts[-1] < lo:
                 continue
             pos = np.searchsorted(run_ts, ts)
             pos_c = np.minimum(pos, len(run_ts) - 1)
             hit = (run_ts[pos_c] == ts) & ~found
             stored[hit] = run_vh[pos_c[hit]]
+            owner[hit] = run_owner
             found |= hit
-        return found, stored
+        return found, stored, owner
 
 
 class KeyIndexes:
@@ -195,8 +198,12 @@ class FileKeys:
     owner: int  # the file's position in path order
     accepted: int = 0
     duplicate: int = 0
+    # exact duplicates of rows of this same file (not of another file's or an earlier ingest's)
+    duplicate_own: int = 0
+    own_example: int | None = None  # the line of the first of them
     conflicting: int = 0
     systems: set[str] = field(default_factory=set)
+    accepted_by: dict[str, int] = field(default_factory=dict)  # readings per system
     # readings file -> offsets (in the file) of rows that de-duplication rejected
     drops: dict[str, list[np.ndarray]] = field(default_factory=dict)
     duplicates: list[pd.DataFrame] = field(default_factory=list)
@@ -223,7 +230,7 @@ class FileKeys:
             ts_s, vh_s = ts[order], vh[order]
             first = np.ones(len(ts_s), dtype=bool)
             first[1:] = ts_s[1:] != ts_s[:-1]
-        found, stored = index.lookup(ts_s)
+        found, stored, owner = index.lookup(ts_s)
         if order is None and not found.any():  # nothing to de-duplicate
             accept_rows = None
         else:
@@ -238,6 +245,12 @@ class FileKeys:
             rows = part["source_row"][order]
             duplicate = dup_in | dup_idx
             conflict = conflict_in | conflict_idx
+            own = dup_in | (dup_idx & (owner == self.owner))
+            if own.any():
+                self.duplicate_own += int(own.sum())
+                first_own = int(rows[own].min())
+                if self.own_example is None or first_own < self.own_example:
+                    self.own_example = first_own
             if duplicate.any():
                 self.duplicates.append(
                     pd.DataFrame(
@@ -278,6 +291,7 @@ class FileKeys:
             ts, vh = ts[accept_rows], vh[accept_rows]
         index.add(self.owner, ts, vh)
         self.accepted += len(ts)
+        self.accepted_by[sid] = self.accepted_by.get(sid, 0) + len(ts)
         self.systems.add(sid)
 
     def verify_duplicates(
@@ -340,4 +354,5 @@ class FileKeys:
             d[~d["source_row"].isin(bad_rows) | (d["system_id"] != sid)] for d in self.duplicates
         ]
         self.duplicate -= len(bad_rows)
+        self.duplicate_own = min(self.duplicate_own, self.duplicate)
         self.conflicting += len(bad_rows)

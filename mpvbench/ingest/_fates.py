@@ -13,6 +13,7 @@ from __future__ import annotations
 import errno
 import hashlib
 import os
+import re
 import stat
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -23,6 +24,7 @@ import pyarrow.parquet as pq
 
 from mpvbench.errors import IngestError
 from mpvbench.ingest.detect import explain_format, resolve_format
+from mpvbench.ingest.readers._lines import text_encoding
 
 #: Extensions of files that are not data by rule: reported as skipped, never as failed, when no
 #: reader recognises them. Any other file that no reader recognises looks like data: it fails.
@@ -46,6 +48,111 @@ SKIP_RULES = {
 IGNORED_NAMES = {"answer_key.json", "readme.md", "license", "license.md", "license.txt"}
 METADATA_FORMATS = {"mpvbench-metadata", "systems-toml"}
 
+#: A file that loses more than this share of the rows it read to quarantine or to exact
+#: duplicates of its own rows is named with a warning, and fails ``mpvbench ingest --strict``
+#: [0-1]. Duplicates of another file's or an earlier ingest's readings are no loss: their
+#: values are in the store (overlapping downloads, a growing file read again).
+LOSS_WARN_SHARE = 0.01
+#: Reasons a loss warning lists (the others are summed as "other").
+LOSS_TOP_REASONS = 3
+#: Characters of an example line shown in a warning.
+EXAMPLE_CHARS = 160
+_OWN_DUPLICATE = "exact duplicate of an earlier line of this file"
+_UNKNOWN_DEVICE = re.compile(
+    r"^no system for device '(.*)' \(add it to systems\.toml device_ids\)$"
+)
+
+
+def reason_kind(reason: str) -> str:
+    """A quarantine reason without the row's own values, to count rows by it: the text before
+    its first ``": "`` (``conflicting reading``, ``field 'power'``, ``invalid JSON``), else the
+    whole reason with its digits masked (a time, a line length)."""
+    head, sep, _ = reason.partition(": ")
+    return head if sep else re.sub(r"\d+", "#", reason)
+
+
+def loss_summary(
+    rows_read: int,
+    rejects: pd.DataFrame | None,
+    own_duplicates: int,
+    own_example: tuple[int, str] | None,
+) -> dict[str, Any]:
+    """What a file lost: ``rows``, ``rows_read``, ``share``, and its ``reasons`` (most rows
+    first: ``reason``, ``rows``, ``line`` and ``example``, the first line's raw text)."""
+    groups: dict[str, list] = {}
+    if rejects is not None and len(rejects):
+        ordered = rejects.sort_values("source_row", kind="stable")
+        for row, raw, reason in zip(ordered.source_row, ordered.raw, ordered.reason):
+            reason = str(reason)
+            kind = reason_kind(reason)
+            if kind in groups:
+                groups[kind][0] += 1
+            else:
+                label = kind if kind != re.sub(r"\d+", "#", reason) else reason
+                groups[kind] = [1, int(row), str(raw), label]
+    if own_duplicates:
+        row, raw = own_example if own_example is not None else (None, "")
+        groups[_OWN_DUPLICATE] = [own_duplicates, row, raw, _OWN_DUPLICATE]
+    ranked = sorted(groups.values(), key=lambda g: (-g[0], g[1] if g[1] is not None else 0))
+    reasons = [
+        {"reason": g[3], "rows": g[0], "line": g[1], "example": _clip(g[2])}
+        for g in ranked[:LOSS_TOP_REASONS]
+    ]
+    rest = sum(g[0] for g in ranked[LOSS_TOP_REASONS:])
+    if rest:
+        reasons.append({"reason": "other", "rows": rest, "line": None, "example": ""})
+    lost = sum(g[0] for g in ranked)
+    return {
+        "rows": lost,
+        "rows_read": rows_read,
+        "share": lost / rows_read if rows_read else 0.0,
+        "reasons": reasons,
+    }
+
+
+def _clip(text: str) -> str:
+    text = text.replace("\n", " ")
+    return text if len(text) <= EXAMPLE_CHARS else text[: EXAMPLE_CHARS - 1] + "…"
+
+
+def loss_message(loss: dict[str, Any]) -> str:
+    """One line: how many rows a file lost, and to what, with an example line of each."""
+    parts = []
+    for r in loss["reasons"]:
+        where = f" (e.g. line {r['line']}: {r['example']})" if r["line"] is not None else ""
+        parts.append(f"{r['rows']:,} {r['reason']}{where}")
+    return (
+        f"lost {loss['rows']:,} of {loss['rows_read']:,} rows ({loss['share']:.1%}) to "
+        f"quarantine and duplicates: {'; '.join(parts)}"
+    )
+
+
+def unknown_devices(rejects: pd.DataFrame | None) -> list[str]:
+    """Device ids that rows were rejected for because no system lists them."""
+    if rejects is None or not len(rejects):
+        return []
+    found = (m.group(1) for r in rejects.reason.astype(str) if (m := _UNKNOWN_DEVICE.match(r)))
+    return list(dict.fromkeys(found))
+
+
+def systems_toml_hint(devices: list[str], rel: str) -> str:
+    """The ``systems.toml`` lines that map a file to a system: one system per device id the
+    file names, or a ``files`` pattern for a file that names none."""
+    if devices:
+        blocks = [f"[systems.{_system_id_of(d)}]\ndevice_ids = [{_toml_str(d)}]" for d in devices]
+    else:
+        stem = Path(rel).parent.name or Path(rel).name.split(".")[0]
+        blocks = [f"[systems.{_system_id_of(stem)}]\nfiles = [{_toml_str(rel)}]"]
+    return "\n".join(blocks)
+
+
+def _system_id_of(name: str) -> str:
+    return re.sub(r"[^a-z0-9_-]+", "-", name.lower()).strip("-") or "my-system"
+
+
+def _toml_str(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
 
 @dataclass
 class FileReport:
@@ -65,6 +172,31 @@ class FileReport:
     rows_combined: int = 0
     message: str | None = None
     system_ids: list[str] = field(default_factory=list)
+    # what the file lost to quarantine and duplicates of its own rows, when more than
+    # LOSS_WARN_SHARE of its rows (see loss_summary)
+    loss: dict[str, Any] | None = None
+    # systems.toml lines that would give the file (or its unknown devices) a system
+    hint: str | None = None
+
+
+@dataclass
+class SystemSummary:
+    """One system at the end of an ingest: what the store holds, what this ingest added and
+    rejected. ``system_id`` is None for rows that no system could be found for."""
+
+    system_id: str | None
+    readings: int  # readings in the store after the ingest
+    added: int  # readings this ingest added
+    rejected: int  # rows of this ingest quarantined
+    duplicates: int  # rows of this ingest that repeat readings (values kept)
+    warning: str | None = None
+
+    @property
+    def share_rejected(self) -> float | None:
+        """Rejected share of this ingest's rows of the system (those that became readings,
+        duplicates or quarantine) [0-1]; None when the ingest read none."""
+        n = self.added + self.rejected + self.duplicates
+        return self.rejected / n if n else None
 
 
 @dataclass
@@ -78,6 +210,7 @@ class IngestReport:
     files: list[FileReport]
     systems: int
     seconds: float
+    system_summaries: list[SystemSummary] = field(default_factory=list)
 
     def count(self, status: str) -> int:
         return sum(f.status == status for f in self.files)
@@ -90,6 +223,76 @@ class IngestReport:
     def ok(self) -> bool:
         """True when no file failed and something is in the store for this path."""
         return not self.failed and not self.nothing_read
+
+    @property
+    def lossy(self) -> list[FileReport]:
+        """Files that lost more than :data:`LOSS_WARN_SHARE` of their rows."""
+        return [f for f in self.files if f.loss is not None]
+
+    def exit_code(self, *, strict: bool = False) -> int:
+        """The command line's exit code: 1 when a file failed or nothing was ingested (now or
+        before), and with ``strict`` also when a file lost more than :data:`LOSS_WARN_SHARE` of
+        its rows; else 0."""
+        if not self.ok or (strict and self.lossy):
+            return 1
+        return 0
+
+    def outcome(self) -> str:
+        """One line naming what happened (the last line of ``mpvbench ingest``)."""
+        failed = self.failed
+        if self.no_data:
+            unmatched = [f for f in failed if f.hint is not None and f.format is not None]
+            if unmatched:
+                formats = ", ".join(sorted({f.format for f in unmatched}))
+                n = len(unmatched)
+                why = (
+                    f"{n} file{'s' if n > 1 else ''} of a supported format ({formats}) "
+                    f"match{'' if n > 1 else 'es'} no system: add the systems.toml lines shown "
+                    "above"
+                )
+            elif failed:
+                n = len(failed)
+                why = f"{n} file{'s' if n > 1 else ''} failed (see the errors above)"
+            else:
+                why = "no file holds data in a supported format; see the table above and "
+                why += "docs/formats.md"
+            return f"no data was ingested ({why})"
+        added = sum(s.added for s in self.system_summaries if s.system_id is not None)
+        systems = sum(1 for s in self.system_summaries if s.added and s.system_id is not None)
+        n_files = self.count("ingested")
+        if self.committed and added:
+            text = (
+                f"ingested {added:,} readings of {systems} system{'s' if systems != 1 else ''} "
+                f"from {n_files} file{'s' if n_files != 1 else ''}"
+            )
+        elif self.committed:
+            text = f"ingested {n_files} file{'s' if n_files != 1 else ''}, no new readings"
+        else:
+            text = "nothing new: the store is unchanged"
+        extra = []
+        if failed:
+            extra.append(f"{len(failed)} file{'s' if len(failed) > 1 else ''} failed")
+        if self.lossy:
+            n = len(self.lossy)
+            extra.append(
+                f"{n} file{'s' if n > 1 else ''} lost more than {LOSS_WARN_SHARE:.0%} of "
+                f"{'their' if n > 1 else 'its'} rows"
+            )
+        empty = [s for s in self.system_summaries if s.warning and s.system_id is not None]
+        if empty:
+            extra.append(f"{len(empty)} system{'s' if len(empty) > 1 else ''} without readings")
+        orphans = sum(s.rejected for s in self.system_summaries if s.system_id is None)
+        if orphans:
+            extra.append(f"{orphans:,} rows of devices no system lists")
+        return text + (f"; {', '.join(extra)} (see above)" if extra else "")
+
+    @property
+    def no_data(self) -> bool:
+        """True when no data file (metadata aside) was ingested now or before."""
+        return not any(
+            f.status in ("ingested", "already_ingested") and f.format not in METADATA_FORMATS
+            for f in self.files
+        )
 
     @property
     def nothing_read(self) -> bool:
@@ -135,7 +338,11 @@ class IngestReport:
             "rows_combined": self.rows_combined,
             "systems": self.systems,
             "nothing_read": self.nothing_read,
+            "files_lossy": len(self.lossy),
         }
+        for s, d in zip(self.system_summaries, out["system_summaries"]):
+            d["share_rejected"] = s.share_rejected
+        out["outcome"] = self.outcome()
         return out
 
 
@@ -369,6 +576,10 @@ class Fates:
                 rel, fmt, "already_ingested", message=f"same content as {self.seen_this_run[sha]}"
             )
         self.seen_this_run[sha] = rel
+        encoding = text_encoding(path)
+        if encoding is not None:  # a decoding is announced (and recorded in ingests.message)
+            decoded = f"read as {encoding} text (byte-order mark), decoded"
+            note = f"{note}; {decoded}" if note else decoded
         report = FileReport(rel, fmt, "ingested", message=note)
         return Planned(index, path.resolve(), rel, fmt, sha, size, path, report)
 

@@ -44,8 +44,8 @@ class Chunk:
     readings : pandas.DataFrame
         Columns ``mpvbench._schema.READER_COLUMNS``: ``system_id`` (str, or a categorical of
         str), ``ts`` (datetime64, UTC), ``p_w``, ``e_wh``, ``temp_c``, ``interval_s``,
-        ``n_samples`` (float64, NaN where absent), ``source_row`` (int64, 1-based line number of
-        the raw file).
+        ``n_samples`` (float64, NaN where absent; optional: readers of no polled device may
+        leave it out), ``source_row`` (int64, 1-based line number of the raw file).
     rejects : pandas.DataFrame
         Columns ``source_row`` (int64), ``raw`` (str, the raw text of the row), ``reason`` (str,
         naming the field), ``system_id`` (str or None).

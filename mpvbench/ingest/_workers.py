@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from mpvbench._faults import worker_checkpoint
-from mpvbench.errors import MpvbenchError, StoreError
+from mpvbench.errors import MpvbenchError, NoSystemError, StoreError
 from mpvbench.ingest._types import Chunk, ReadContext
 from mpvbench.ingest._writer import PartWriter
 
@@ -101,22 +101,25 @@ def _warm_up() -> None:
 def read_in_worker(fmt: str, path: Path, ctx: ReadContext, writer: PartWriter):
     """Read and write a whole file in a worker process.
 
-    Returns ("ok", [chunk infos], written files), ("failed", message, []) or
-    ("store-error", message, []).
+    Returns ("ok", [chunk infos], written files), ("failed", message, []),
+    ("no-system", message, []) or ("store-error", message, []).
     """
     worker_checkpoint(path.name)
+    status = "failed"
     try:
         infos = [writer.add(c) for c in read_chunks(fmt, path, ctx)]
         return "ok", infos, writer.close()
     except StoreError as exc:
         writer.remove()
         return "store-error", str(exc), []
+    except NoSystemError as exc:
+        message, status = str(exc), "no-system"
     except MpvbenchError as exc:
         message = str(exc)
     except (OSError, EOFError, UnicodeError, ValueError, KeyError, TypeError) as exc:
         message = f"{type(exc).__name__}: {exc}"
     writer.remove()
-    return "failed", message, []
+    return status, message, []
 
 
 class WorkerDied(Exception):

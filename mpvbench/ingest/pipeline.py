@@ -37,6 +37,7 @@ The sequence, and where each step lives:
 
 from __future__ import annotations
 
+import collections
 import functools
 import logging
 import os
@@ -52,22 +53,28 @@ import pyarrow as pa
 
 from mpvbench import _schema
 from mpvbench._faults import checkpoint
-from mpvbench.errors import IngestError, MpvbenchError, StoreError
+from mpvbench.errors import IngestError, MpvbenchError, NoSystemError, StoreError
 from mpvbench.ingest._dedup import VALUE_COLUMNS as VALUE_COLUMNS
 from mpvbench.ingest._dedup import FileKeys, KeyIndexes
 from mpvbench.ingest._dedup import value_hash as _value_hash
 from mpvbench.ingest._fates import IGNORED_NAMES as IGNORED_NAMES
-from mpvbench.ingest._fates import NOT_DATA_EXTENSIONS as NOT_DATA_EXTENSIONS
-from mpvbench.ingest._fates import SKIP_RULES as SKIP_RULES
 from mpvbench.ingest._fates import (
+    LOSS_WARN_SHARE,
     Fates,
     FileReport,
     IngestReport,
     Planned,
+    SystemSummary,
     display,
+    loss_message,
+    loss_summary,
     previous_ingests,
+    systems_toml_hint,
+    unknown_devices,
     walk,
 )
+from mpvbench.ingest._fates import NOT_DATA_EXTENSIONS as NOT_DATA_EXTENSIONS
+from mpvbench.ingest._fates import SKIP_RULES as SKIP_RULES
 from mpvbench.ingest._types import ReadContext
 from mpvbench.ingest._workers import (
     WORKER_MAX_BYTES,
@@ -154,6 +161,8 @@ class _Ingest:
             self.fingerprint,
         )
         self.side = SideTables(tx)  # quarantine, duplicates
+        # system (None: rows of no system) -> [readings added, rows rejected, duplicates]
+        self.by_system: dict[str | None, list[int]] = {}
         self.systems_config = None
         self.inverted: set[str] = set()  # systems whose meter counts generation as negative
         self.systems_file = systems_file
@@ -288,7 +297,43 @@ class _Ingest:
             files=reports,
             systems=n_systems,
             seconds=time.perf_counter() - t0,
+            system_summaries=self.summarize_systems(),
         )
+
+    def summarize_systems(self) -> list[SystemSummary]:
+        """Per system: readings in the store, and what this ingest added and rejected."""
+        stored: dict[str, int] = {}
+        known: set[str] = set()
+        if self.store.exists:
+            counts = self.store.sql("SELECT system_id, count(*) AS n FROM readings GROUP BY 1")
+            stored = dict(zip(counts.system_id, (int(n) for n in counts.n)))
+            known = set(self.store.systems().system_id)
+        out = []
+        for sid in sorted(known | set(stored) | {s for s in self.by_system if s is not None}):
+            added, rejected, dups = self.by_system.get(sid, (0, 0, 0))
+            summary = SystemSummary(sid, stored.get(sid, 0), added, rejected, dups)
+            if not summary.readings:
+                summary.warning = (
+                    f"no readings: all {rejected:,} of its rows were rejected"
+                    if rejected
+                    else "no readings: no file was matched to it (its 'files' patterns or "
+                    "'device_ids' in systems.toml, or the folder RAW_PATH/<system_id>/)"
+                )
+            out.append(summary)
+        if None in self.by_system:
+            _, rejected, _ = self.by_system[None]
+            out.append(
+                SystemSummary(
+                    None,
+                    0,
+                    0,
+                    rejected,
+                    0,
+                    warning=f"{rejected:,} rows name devices that no system lists "
+                    "(see the systems.toml lines above)",
+                )
+            )
+        return out
 
     # -- per file ----------------------------------------------------------------------------
     def part_writer(self, state: _FileState, *, checkpoints: bool = True) -> PartWriter:
@@ -318,12 +363,15 @@ class _Ingest:
         """Feed a file's chunks (an iterator, or a worker's finished list) through the store."""
         rel, fmt, path = state.rel, state.fmt, state.raw_path
         message = None
+        no_system = False
         try:
             if isinstance(result, tuple):  # from a worker process (see read_in_worker)
                 status, payload, written = result
                 state.written = list(written)
                 if status == "store-error":
                     raise StoreError(payload)
+                if status == "no-system":
+                    raise NoSystemError(payload)
                 if status == "failed":
                     raise IngestError(payload)
                 result = payload
@@ -334,6 +382,8 @@ class _Ingest:
         except StoreError:
             self.discard(state)
             raise
+        except NoSystemError as exc:
+            message, no_system = str(exc), True
         except MpvbenchError as exc:
             message = str(exc)
         except (OSError, EOFError, UnicodeError, ValueError, KeyError, TypeError) as exc:
@@ -343,6 +393,16 @@ class _Ingest:
         if message is not None:
             self.discard(state)
             report = FileReport(rel, fmt, "failed", message=message)
+            if no_system:
+                from mpvbench.ingest.detect import head_devices
+
+                devices = head_devices(state.path)
+                if devices:
+                    named = ", ".join(repr(d) for d in devices)
+                    report.message += (
+                        f" (its rows name the device{'s' * (len(devices) > 1)} {named})"
+                    )
+                report.hint = systems_toml_hint(devices, rel)
             self.fates.record(path, state.sha, state.size, fmt, report)
             return report
         try:
@@ -359,6 +419,11 @@ class _Ingest:
             )
             state.report.message = (
                 f"{state.report.message}; {held}" if state.report.message else held
+            )
+        if state.report.loss is not None:
+            lost = loss_message(state.report.loss)
+            state.report.message = (
+                f"{state.report.message}; {lost}" if state.report.message else lost
             )
         self.fates.record(path, state.sha, state.size, fmt, state.report)
         return state.report
@@ -422,12 +487,38 @@ class _Ingest:
                     }
                 )
             )
+        self._account(state, frames)
         source_file = state.path.as_posix()
         self.side.append("quarantine", quarantine_table(source_file, self.ingest_id, frames))
         self.side.append(
             "duplicates", duplicates_table(source_file, self.ingest_id, keys.duplicates)
         )
         checkpoint("file finished")
+
+    def _account(self, state: _FileState, frames: list[pd.DataFrame]) -> None:
+        """Per system what the file added and rejected; what it lost, when more than
+        :data:`LOSS_WARN_SHARE` of its rows; the systems.toml lines for its unknown devices."""
+        keys, report = state.keys, state.report
+        rejects = pd.concat(frames, ignore_index=True) if frames else None
+        for sid, n in keys.accepted_by.items():
+            self.by_system.setdefault(sid, [0, 0, 0])[0] += n
+        if rejects is not None:
+            sids = rejects.get("system_id", pd.Series([None] * len(rejects)))
+            for sid, n in collections.Counter(None if pd.isna(s) else str(s) for s in sids).items():
+                self.by_system.setdefault(sid, [0, 0, 0])[1] += n
+        for d in keys.duplicates:
+            for sid, n in d["system_id"].value_counts().items():
+                self.by_system.setdefault(str(sid), [0, 0, 0])[2] += int(n)
+        lost = report.rows_quarantined + keys.duplicate_own
+        if report.rows_read and lost > LOSS_WARN_SHARE * report.rows_read:
+            example = None
+            if keys.duplicate_own and keys.own_example is not None:
+                raw = raw_lines(state.path, {keys.own_example})
+                example = (keys.own_example, raw.get(keys.own_example, ""))
+            report.loss = loss_summary(report.rows_read, rejects, keys.duplicate_own, example)
+        devices = unknown_devices(rejects)
+        if devices:
+            report.hint = systems_toml_hint(devices, state.rel)
 
     def _verify_duplicates(self, keys: FileKeys, rel: str, table: pa.Table, keep) -> None:
         part = str(Path(rel).parent.as_posix())
