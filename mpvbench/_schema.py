@@ -34,17 +34,9 @@ READINGS = pa.schema(
     ]
 )
 
-#: Columns a reader produces; the pipeline adds source_format, source_file and ingest_id.
-READER_COLUMNS = [
-    "system_id",
-    "ts",
-    "p_w",
-    "e_wh",
-    "temp_c",
-    "interval_s",
-    "n_samples",
-    "source_row",
-]
+#: Columns a reader produces; the pipeline adds source_format, source_file and ingest_id, and
+#: ``n_samples`` where a reader of polled devices does not give it (null).
+READER_COLUMNS = ["system_id", "ts", "p_w", "e_wh", "temp_c", "interval_s", "source_row"]
 
 #: Rejected rows, with the raw text and the reason.
 QUARANTINE = pa.schema(

@@ -43,9 +43,10 @@ class Chunk:
     ----------
     readings : pandas.DataFrame
         Columns ``mpvbench._schema.READER_COLUMNS``: ``system_id`` (str, or a categorical of
-        str), ``ts`` (datetime64, UTC), ``p_w``, ``e_wh``, ``temp_c``, ``interval_s``,
-        ``n_samples`` (float64, NaN where absent; optional: readers of no polled device may
-        leave it out), ``source_row`` (int64, 1-based line number of the raw file).
+        str), ``ts`` (datetime64, UTC), ``p_w``, ``e_wh``, ``temp_c``, ``interval_s`` (float64,
+        NaN where absent), ``source_row`` (int64, 1-based line number of the raw file); and,
+        from readers of polled devices, ``n_samples`` (float64, NaN for one raw row; the store
+        holds null where a reader gives none).
     rejects : pandas.DataFrame
         Columns ``source_row`` (int64), ``raw`` (str, the raw text of the row), ``reason`` (str,
         naming the field), ``system_id`` (str or None).

@@ -164,13 +164,8 @@ def compact(
         }
         for col in VALUE_COLUMNS:
             cols[col] = np.asarray(df[col], dtype=np.float64)
-        # optional: a reader of no polled device may leave it out
-        n = len(df)
-        cols["n_samples"] = (
-            np.asarray(df["n_samples"], dtype=np.float64)
-            if "n_samples" in df
-            else np.full(n, np.nan)
-        )
+        if "n_samples" in df:  # only readers of polled devices give it
+            cols["n_samples"] = np.asarray(df["n_samples"], dtype=np.float64)
         if inverted:  # systems.toml invert_power: the meter counts generation as negative
             flip = np.isin(out["sid_uniques"], list(inverted))[codes]
             if flip.any():
@@ -311,7 +306,9 @@ class PartWriter:
         }
         for col in VALUE_COLUMNS:  # NaN (absent) is stored as null
             arrays[col] = _float_column(cols[col])
-        arrays["n_samples"] = _count_column(cols["n_samples"])
+        arrays["n_samples"] = (
+            _count_column(cols["n_samples"]) if "n_samples" in cols else pa.nulls(n, pa.int64())
+        )
         arrays["source_format"] = const_column(self.fmt, n, dictionary=True)
         arrays["source_file"] = const_column(self.source_file, n, dictionary=True)
         arrays["source_row"] = pa.array(cols["source_row"], pa.int64())

@@ -36,7 +36,8 @@ def make_readings(
     interval_s: Any = None,
     n_samples: Any = None,
 ) -> pd.DataFrame:
-    """Assemble a readings frame in ``READER_COLUMNS`` order with the contract's dtypes."""
+    """Assemble a readings frame in ``READER_COLUMNS`` order with the contract's dtypes, and
+    ``n_samples`` last where it is given (readers of polled devices)."""
     p = np.asarray(p_w, dtype=np.float64)
     n = len(p)
 
@@ -68,11 +69,14 @@ def make_readings(
         "e_wh": _col(e_wh),
         "temp_c": _col(temp_c),
         "interval_s": _col(interval_s),
-        "n_samples": _col(n_samples),
         "source_row": np.asarray(source_row, dtype=np.int64),
     }
+    if n_samples is not None:
+        cols["n_samples"] = _col(n_samples)
     # Built in READER_COLUMNS order, without a reindexing copy.
-    return pd.DataFrame({c: cols[c] for c in READER_COLUMNS}, copy=False)
+    return pd.DataFrame(
+        {c: cols[c] for c in [*READER_COLUMNS, "n_samples"] if c in cols}, copy=False
+    )
 
 
 def make_rejects(source_row: Any, raw: Any, reason: Any, system_id: Any) -> pd.DataFrame:

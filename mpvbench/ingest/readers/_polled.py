@@ -115,6 +115,8 @@ def _work_frame(chunk: Chunk) -> pd.DataFrame:
     out = df.reset_index(drop=True)
     if isinstance(out["system_id"].dtype, pd.CategoricalDtype):  # carried rows may join it
         out = out.assign(system_id=out["system_id"].astype(object))
+    if "n_samples" not in out:
+        out = out.assign(n_samples=np.nan)
     return out.assign(_iv=dev.interval_s, _e=dev.energy_wh, _key=dev.line_key)
 
 
