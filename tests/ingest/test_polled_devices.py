@@ -134,6 +134,43 @@ def test_combined_readings_do_not_depend_on_chunk_boundaries(tmp_path):
     assert whole.ts.nunique() == 1_440  # (a night poll repeated byte for byte: its copy too)
 
 
+def test_an_inverted_polled_plug_gives_the_generation_positive(tmp_path):
+    """A Plus Plug S mounted the wrong way round (``invert_power = true``): the device shows the
+    inverter's power as negative ``apower`` and counts it in ``ret_aenergy``. The combined
+    readings are the true minute means, positive, as for the plug mounted the right way; the
+    counter is the returned-energy counter.
+
+    The fixture is the polled-plug log with the generation moved to ``ret_aenergy`` and
+    ``apower`` negated, as the Gen2 Switch status documents both. Tolerance as in the test of
+    the plug mounted the right way (``by_minute`` has 3 decimals of mWh: 3e-5 W).
+    """
+    log = polled_plug_log(days=1)
+    lines = []
+    for line in log.lines:
+        status = json.loads(line)
+        status["apower"] = -status["apower"] if status["apower"] else 0.0
+        status["ret_aenergy"] = status["aenergy"]
+        status["aenergy"] = {
+            "total": 0.0,
+            "by_minute": [0.0, 0.0, 0.0],
+            "minute_ts": status["ret_aenergy"]["minute_ts"],
+        }
+        lines.append(json.dumps(status, separators=(",", ":")))
+    raw = tmp_path / "raw"
+    (raw / "plug").mkdir(parents=True)
+    (raw / "systems.toml").write_text(SYSTEMS_TOML + "invert_power = true\n")
+    (raw / "plug" / "plug.jsonl.gz").write_bytes(gzip.compress(("\n".join(lines) + "\n").encode()))
+    ingest(raw, store=tmp_path / "store", progress=False)
+    r = mpvbench.open_store(tmp_path / "store").readings()
+    assert len(r) == 1_440 and r.n_samples.notna().sum() > 1_400
+    starts = np.array([int(t.timestamp()) for t in r.ts])
+    truth = np.array([log.minute_mean_w(int(t)) if t >= START else 0.0 for t in starts])
+    assert truth.max() > 300.0  # a sunny day: a test that can fail
+    np.testing.assert_allclose(r.p_w.to_numpy(), truth, rtol=0, atol=3e-5)
+    counter = np.array([log.counter_at(int(t) + 60) for t in starts[1:]])
+    assert (r.e_wh.to_numpy()[1:] >= counter - 1e-3).all()  # the returned-energy counter
+
+
 def _status(apower, total, minute_ts, *, by_minute=None, volt=230.0, tc=40.0, ts=None):
     aenergy = {"total": total, "minute_ts": minute_ts}
     if by_minute is not None:

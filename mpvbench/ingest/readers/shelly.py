@@ -482,7 +482,11 @@ def _parse_gen2_line(
         # poll within the next minute repeats (docs/formats.md, "Polled devices")
         ts, rec.ts_field = minute_ts, "aenergy.minute_ts"
         rec.device_interval_s = MINUTE_TS_INTERVAL_S
-        rec.device_energy_wh = _minute_energy_wh(view, parts, invert)
+        # in the sign of ``apower``: a meter mounted the wrong way round shows generation as
+        # negative power and counts it in ``ret_aenergy`` (systems.toml invert_power), so its
+        # minute's energy is negated here and flipped with the power later
+        energy_wh = _minute_energy_wh(view, parts, invert)
+        rec.device_energy_wh = -energy_wh if invert else energy_wh
         rec.line_key = hash(raw_line)
     if ts is None:
         rec.reason = "fields 'ts' and 'aenergy.minute_ts': missing"
