@@ -112,7 +112,7 @@ FLAGS = pa.schema(
         pa.field("start", UTC_TS, nullable=False),  # first flagged reading
         pa.field("end", UTC_TS, nullable=False),  # last flagged reading (inclusive)
         pa.field("check", pa.string(), nullable=False),  # outage, stuck, spike, ...
-        pa.field("severity", pa.string(), nullable=False),  # error | warning
+        pa.field("severity", pa.string(), nullable=False),  # error | warning | info
         pa.field("detail", pa.string()),
         pa.field("n_readings", pa.int64(), nullable=False),  # flagged readings in the period
         pa.field("validation_id", pa.string(), nullable=False),
@@ -140,7 +140,7 @@ VALIDATIONS = pa.schema(
         pa.field("started_at", UTC_TS, nullable=False),
         pa.field("system_id", pa.string()),  # null for a table-level (schema) check
         pa.field("check", pa.string(), nullable=False),  # outage, ..., or schema:<table>
-        pa.field("severity", pa.string(), nullable=False),  # error | warning
+        pa.field("severity", pa.string(), nullable=False),  # error | warning | info
         pa.field("n_readings", pa.int64(), nullable=False),  # readings (rows) checked
         pa.field("n_flagged", pa.int64(), nullable=False),  # readings (rows) flagged
         pa.field("share_flagged", pa.float64(), nullable=False),  # n_flagged / n_readings [0-1]

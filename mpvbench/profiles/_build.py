@@ -16,14 +16,25 @@ import pyarrow as pa
 
 from mpvbench import __version__, _schema
 from mpvbench.errors import ConfigError, StoreError
-from mpvbench.profiles._fill import MEASURED, MISSING, NEIGHBOUR_MAX_KM, Sibling, fill_gaps
+from mpvbench.profiles._fill import (
+    MEASURED,
+    NEIGHBOUR_MAX_KM,
+    Sibling,
+    constrain_to_counter,
+    fill_gaps,
+)
 from mpvbench.profiles._potential import PotentialSystem, potential_ac_w
 from mpvbench.profiles._resample import (
     COUNTER_MAX_W,
     SPACING_DAYS,
+    counter_energy,
+    counter_pairs,
     max_span_s,
     resample_spans,
+    spread_spans,
 )
+from mpvbench.profiles._summary import summarise, system_lines, warnings_of
+from mpvbench.validate.checks import EXCLUDING_CHECKS, INVALIDATING_CHECKS
 
 __all__ = [
     "INVALIDATING_CHECKS",
@@ -40,19 +51,15 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: checks whose flagged readings are gaps for ``p_w``, in the order that names a fill's reason
-#: (``sensor_offline`` concerns the temperature only and leaves ``p_w`` alone)
-INVALIDATING_CHECKS = (
-    "outage",
-    "stuck",
-    "spike",
-    "negative_power",
-    "night_production",
-    "not_commissioned",
-    "decommissioned",
-)
-#: checks whose periods are never filled (the system was not there)
-EXCLUDING_CHECKS = ("not_commissioned", "decommissioned")
+#: checks whose readings' counters may not bound a gap fill, beside the invalidating ones
+COUNTER_UNTRUSTED_CHECKS = ("clock_jump",)
+#: the ``fill_reason`` of a gap whose fill is scaled to the meter's counter across it
+COUNTER_FILL_REASON = "gap+counter"
+#: columns of the summary table printed above the per-system lines
+TABLE_COLUMNS = (
+    "system_id", "intervals", "measured", "interpolated", "modelled", "missing",
+    "flagged_readings", "e_kwh",
+)  # fmt: skip
 #: days of readings held in memory at once per system
 CHUNK_DAYS = 31
 #: a counter increment above this multiple of the inverter rating is not plausible [-]
@@ -96,9 +103,19 @@ class SystemIntervals:
     reason : array of str
         The highest-priority invalidating check flagged in the interval, else ``"gap"``.
     excluded : array of bool
-        Inside a ``not_commissioned`` or ``decommissioned`` period.
+        Inside a period of :data:`EXCLUDING_CHECKS` (not commissioned, decommissioned, a meter
+        counting generation as negative).
     flagged_readings : int
         Readings whose ``p_w`` a flag invalidated.
+    counter_e_wh, counter_covered_s : arrays, optional
+        The meter's counter energy [Wh] per interval and the time its spans cover [s]
+        (:func:`mpvbench.profiles._resample.counter_energy`, gaps included); None without a
+        counter.
+    counter_gaps : (t0_ns, t1_ns, de_wh), optional
+        Counter spans across gaps whose readings are valid, with a plausible increase: the
+        gap fill is scaled to them.
+    readings : int
+        Readings of the system.
     """
 
     system_id: str
@@ -108,6 +125,10 @@ class SystemIntervals:
     reason: np.ndarray
     excluded: np.ndarray
     flagged_readings: int = 0
+    counter_e_wh: np.ndarray | None = None
+    counter_covered_s: np.ndarray | None = None
+    counter_gaps: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    readings: int = 0
 
 
 def _flag_periods(flags: pd.DataFrame | None, system_id: str) -> pd.DataFrame:
@@ -121,6 +142,49 @@ def _flag_periods(flags: pd.DataFrame | None, system_id: str) -> pd.DataFrame:
             "check": f["check"].to_numpy(dtype=str),
         }
     )
+
+
+def _untrusted_periods(flags: pd.DataFrame | None, system_id: str) -> pd.DataFrame:
+    """Periods whose readings' counters may not bound a gap: invalidating flags and clock jumps
+    (a reading stamped an hour off puts its counter at the wrong time)."""
+    if flags is None or flags.empty:
+        return pd.DataFrame(columns=["start_ns", "end_ns", "check"])
+    f = flags[
+        (flags["system_id"] == system_id)
+        & flags["check"].isin((*INVALIDATING_CHECKS, *COUNTER_UNTRUSTED_CHECKS))
+    ]
+    return pd.DataFrame(
+        {
+            "start_ns": pd.DatetimeIndex(f["start"]).as_unit("ns").asi8,
+            "end_ns": pd.DatetimeIndex(f["end"]).as_unit("ns").asi8,
+            "check": f["check"].to_numpy(dtype=str),
+        }
+    )
+
+
+def _trusted_gaps(
+    t0: np.ndarray,
+    t1: np.ndarray,
+    de: np.ndarray,
+    untrusted: pd.DataFrame,
+    counter_max_w: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The counter spans across gaps that may bound a fill: both readings trusted, the
+    increase not negative (a reset or rollover) and at most ``counter_max_w`` on average."""
+    if len(t0) == 0:
+        return t0, t1, de
+    bad = _invalid_mask_at(t0, untrusted) | _invalid_mask_at(t1, untrusted)
+    dt_h = (t1 - t0) / _NS / 3600.0
+    ok = ~bad & (de >= 0.0) & (de <= counter_max_w * dt_h)
+    return t0[ok], t1[ok], de[ok]
+
+
+def _invalid_mask_at(ts_ns: np.ndarray, periods: pd.DataFrame) -> np.ndarray:
+    """:func:`_invalid_mask` for stamps that need not be sorted."""
+    order = np.argsort(ts_ns, kind="stable")
+    out = np.empty(len(ts_ns), dtype=bool)
+    out[order] = _invalid_mask(np.asarray(ts_ns)[order], periods)
+    return out
 
 
 def _invalid_mask(ts_ns: np.ndarray, periods: pd.DataFrame) -> np.ndarray:
@@ -239,7 +303,28 @@ def resample_system(
         counter_max_w=counter_max_w,
     )
     reason, excluded = _interval_reasons(starts, resolution_s, periods)
-    return SystemIntervals(system_id, starts, e_wh, covered, reason, excluded, int(invalid.sum()))
+    counter_e = counter_cov = gaps = None
+    if np.isfinite(e).any():
+        counter_e, counter_cov = counter_energy(ts_ns, e, bounds, at_most_s=span)
+        g0, g1, gde = counter_pairs(ts_ns, e, longer_than_s=span)
+        ge, gc = _spread_gaps(bounds, g0, g1, gde)
+        counter_e, counter_cov = counter_e + ge, counter_cov + gc
+        gaps = _trusted_gaps(g0, g1, gde, _untrusted_periods(flags, system_id), counter_max_w)
+    return SystemIntervals(
+        system_id, starts, e_wh, covered, reason, excluded, int(invalid.sum()),
+        counter_e, counter_cov, gaps, len(ts_ns),
+    )  # fmt: skip
+
+
+def _spread_gaps(
+    bounds_ns: np.ndarray, t0: np.ndarray, t1: np.ndarray, de: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The counter's energy and covered time per interval of its spans across gaps."""
+    keep = de >= 0.0
+    origin = int(bounds_ns[0])
+    return spread_spans(
+        (bounds_ns - origin) / _NS, (t0[keep] - origin) / _NS, (t1[keep] - origin) / _NS, de[keep]
+    )
 
 
 @dataclass
@@ -382,7 +467,20 @@ def fill_systems(
             neighbours=neighbours,
             fill=fill == "pvlib",
         )
+        if fill == "pvlib" and iv.counter_gaps is not None:
+            constrain_to_counter(
+                result,
+                iv.e_wh,
+                iv.covered_s,
+                prep.potential_w,
+                starts_ns=iv.starts_ns,
+                resolution_s=res_s,
+                gaps=iv.counter_gaps,
+                excluded=iv.excluded,
+            )
         reason = np.where(result.source == MEASURED, None, iv.reason).astype(object)
+        if result.counter is not None:
+            reason[result.counter & (reason == GAP)] = COUNTER_FILL_REASON
         frames.append(
             pd.DataFrame(
                 {
@@ -467,7 +565,9 @@ class ProfileBuild:
     resolution_s : float
     fill : str
     summary : DataFrame
-        One row per system: intervals per source, flagged readings, energy [kWh].
+        One row per system: intervals per source, flagged readings, energy [kWh], the shares
+        measured, filled and missing, and the counter's energy beside the profile's
+        (:func:`mpvbench.profiles._summary.summarise`).
     notes : list of str
         Defaults and fallbacks used (also logged).
     flags_used : int
@@ -487,8 +587,12 @@ class ProfileBuild:
     def __str__(self) -> str:
         lines = []
         if not self.summary.empty:
-            lines.append(self.summary.to_string(index=False))
+            cols = [c for c in TABLE_COLUMNS if c in self.summary]
+            lines.append(self.summary[cols].to_string(index=False))
         lines.extend(f"note: {n}" for n in self.notes)
+        if not self.summary.empty and "readings" in self.summary:
+            lines.append("per system:")
+            lines.extend(system_lines(self.summary))
         state = "written" if self.written else "unchanged (the store already holds this build)"
         lines.append(
             f"profiles {self.profile_id}: {len(self.summary)} systems, "
@@ -573,8 +677,10 @@ def _resample_from_store(
     res_ns = int(resolution_s * _NS)
     per_chunk = max(1, int(chunk_days * 86400 // resolution_s))
     pad_ns = int((max(span, iv_max) + 1.0) * _NS)  # spans reaching into the chunk
-    e_parts, c_parts = [], []
+    e_parts, c_parts, ce_parts, cc_parts = [], [], [], []
     flagged = 0
+    n_readings = 0
+    has_counter = bool(extent.get("n_counter", 0))
     for k in range(0, len(starts), per_chunk):
         c_starts = starts[k : k + per_chunk]
         bounds = np.append(c_starts, c_starts[-1] + res_ns)
@@ -600,38 +706,47 @@ def _resample_from_store(
         )
         e_parts.append(e_c)
         c_parts.append(c_c)
+        n_readings += int(inside.sum())
+        if has_counter:
+            ce, cc = counter_energy(ts_ns, e, bounds, at_most_s=span)
+            ce_parts.append(ce)
+            cc_parts.append(cc)
         del df, ts_ns, p, e, iv
+    counter_e = counter_cov = gaps = None
+    if has_counter:
+        g0, g1, gde = _counter_gaps_from_store(store, system_id, span)
+        bounds = np.append(starts, starts[-1] + res_ns)
+        ge, gc = _spread_gaps(bounds, g0, g1, gde)
+        counter_e = np.concatenate(ce_parts) + ge
+        counter_cov = np.concatenate(cc_parts) + gc
+        gaps = _trusted_gaps(g0, g1, gde, _untrusted_periods(flags, system_id), counter_max_w)
     return SystemIntervals(
-        system_id,
-        starts,
-        np.concatenate(e_parts),
-        np.concatenate(c_parts),
-        reason,
-        excluded,
-        flagged,
-    )
+        system_id, starts, np.concatenate(e_parts), np.concatenate(c_parts), reason, excluded,
+        flagged, counter_e, counter_cov, gaps, n_readings,
+    )  # fmt: skip
 
 
-def _summary(profiles: pd.DataFrame, intervals: Sequence[SystemIntervals]) -> pd.DataFrame:
-    counts = (
-        profiles.groupby(["system_id", "source"]).size().unstack(fill_value=0)
-        if len(profiles)
-        else pd.DataFrame()
-    )
-    rows = []
-    for iv in intervals:
-        c = counts.loc[iv.system_id] if iv.system_id in counts.index else {}
-        sub = profiles[profiles["system_id"] == iv.system_id]
-        rows.append(
-            {
-                "system_id": iv.system_id,
-                "intervals": len(sub),
-                **{s: int(c.get(s, 0)) for s in ("measured", "interpolated", "modelled", MISSING)},
-                "flagged_readings": iv.flagged_readings,
-                "e_kwh": round(float(np.nansum(sub["e_wh"].to_numpy(dtype=float))) / 1000.0, 1),
-            }
+def _counter_gaps_from_store(
+    store, system_id: str, span_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`mpvbench.profiles._resample.counter_pairs` across gaps (longer than ``span_s``),
+    found by the store's SQL engine over all of one system's readings at once."""
+    df = store.sql(
+        """
+        SELECT epoch_us(t0) AS t0, epoch_us(t1) AS t1, e1 - e0 AS de FROM (
+            SELECT lag(ts) OVER w AS t0, ts AS t1, lag(e_wh) OVER w AS e0, e_wh AS e1
+            FROM readings WHERE system_id = ? WINDOW w AS (ORDER BY ts)
         )
-    return pd.DataFrame(rows)
+        WHERE e0 IS NOT NULL AND e1 IS NOT NULL AND epoch_us(t1) - epoch_us(t0) > ?
+        ORDER BY t0
+        """,
+        [system_id, int(span_s * 1e6)],
+    )
+    return (
+        df["t0"].to_numpy(dtype=np.int64) * 1000,
+        df["t1"].to_numpy(dtype=np.int64) * 1000,
+        df["de"].to_numpy(dtype=float),
+    )
 
 
 def build_profiles(
@@ -697,7 +812,8 @@ def build_profiles(
 
     extents = store.sql(
         "SELECT system_id, min(ts) AS first, max(ts) AS last, max(interval_s) AS iv_max, "
-        "max_by(interval_s, ts) AS iv_last FROM readings GROUP BY system_id"
+        "max_by(interval_s, ts) AS iv_last, count(e_wh) AS n_counter FROM readings "
+        "GROUP BY system_id"
     ).set_index("system_id")
     intervals = []
     with tqdm(total=2 * len(present), desc="profiles", unit="step", disable=not progress) as bar:
@@ -724,7 +840,10 @@ def build_profiles(
             intervals, systems, resolution_s=res_s, fill=fill, notes=notes, progress=_tick
         )
     n_flags = 0 if flags is None else int(flags["check"].isin(INVALIDATING_CHECKS).sum())
-    summary = _summary(profiles, intervals)
+    summary = summarise(profiles, intervals, res_s)
+    for row in summary.to_dict("records"):
+        for w in warnings_of(row):
+            log.warning("profiles %s: %s", row["system_id"], w)
     build = ProfileBuild(profile_id, res_s, fill, summary, notes, n_flags)
     if _stored_profile_ids(store) == {profile_id}:
         return build

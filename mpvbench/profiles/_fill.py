@@ -55,6 +55,7 @@ __all__ = [
     "Sibling",
     "FillResult",
     "fill_gaps",
+    "constrain_to_counter",
 ]
 
 #: longest run of intervals filled by interpolation [s]
@@ -128,12 +129,18 @@ class FillResult:
         measured | interpolated | modelled | missing.
     sibling : array of str
         The system (same site or neighbour) whose index filled the interval ("" otherwise).
+    fill_p_w : array, optional
+        The fill's power for the uncovered share of each interval [W] (NaN where none).
+    counter : array of bool, optional
+        The interval's fill was scaled to the energy counter (:func:`constrain_to_counter`).
     """
 
     p_w: np.ndarray
     e_wh: np.ndarray
     source: np.ndarray
     sibling: np.ndarray
+    fill_p_w: np.ndarray | None = None
+    counter: np.ndarray | None = None
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -407,7 +414,90 @@ def fill_gaps(
     e[filled] = e_meas_wh[filled] + fp[filled] * (1.0 - cov[filled]) * res_h
     source[~full & ~filled] = MISSING
     p = e / res_h
-    return FillResult(p_w=p, e_wh=e, source=source.astype(str), sibling=sib_used.astype(str))
+    return FillResult(
+        p_w=p,
+        e_wh=e,
+        source=source.astype(str),
+        sibling=sib_used.astype(str),
+        fill_p_w=np.where(filled, fp, np.nan),
+        counter=np.zeros(n, dtype=bool),
+    )
+
+
+def constrain_to_counter(
+    result: FillResult,
+    e_meas_wh: np.ndarray,
+    covered_s: np.ndarray,
+    potential_w: np.ndarray | None,
+    *,
+    starts_ns: np.ndarray,
+    resolution_s: float,
+    gaps: tuple[np.ndarray, np.ndarray, np.ndarray],
+    excluded: np.ndarray | None = None,
+) -> None:
+    """Scale the fill of every gap that the energy counter spans to the counter's increase.
+
+    A gap between two valid readings that both carry the counter holds exactly the counter's
+    increase ``de`` (:func:`mpvbench.profiles._resample.counter_pairs`). The uncovered time of
+    the intervals inside ``[t0, t1)`` gets ``de`` shaped by the fill's power there (which follows
+    the clear-sky potential and the index of the system or a sibling), by the clear-sky potential
+    where the fill has no energy, and evenly where neither has (a gap at night). An interval that
+    had no fill (``missing``) becomes ``modelled``. ``result`` is changed in place; its
+    ``counter`` marks the intervals so filled.
+
+    Parameters
+    ----------
+    result : FillResult
+        :func:`fill_gaps` of the same intervals.
+    e_meas_wh, covered_s : arrays
+        Measured energy [Wh] and covered time [s] per interval.
+    potential_w : array or None
+        Clear-sky potential [W].
+    starts_ns : array of int64
+        Interval starts [ns since the epoch].
+    resolution_s : float
+    gaps : (t0_ns, t1_ns, de_wh)
+        Counter spans across gaps whose readings are valid, with a plausible increase.
+    excluded : array of bool, optional
+        Intervals never filled.
+    """
+    t0s, t1s, des = gaps
+    n = len(starts_ns)
+    if n == 0 or len(t0s) == 0:
+        return
+    res_ns = int(round(resolution_s * 1e9))
+    first = int(starts_ns[0])
+    res_h = resolution_s / 3600.0
+    fill_p = result.fill_p_w if result.fill_p_w is not None else np.full(n, np.nan)
+    pot = np.zeros(n) if potential_w is None else np.nan_to_num(np.asarray(potential_w, float))
+    uncovered = np.clip(resolution_s - np.asarray(covered_s, dtype=float), 0.0, resolution_s)
+    excluded = np.zeros(n, bool) if excluded is None else np.asarray(excluded, bool)
+    for t0, t1, de in zip(t0s.tolist(), t1s.tolist(), des.tolist()):
+        j0 = max(0, (t0 - first) // res_ns)
+        j1 = min(n, -(-(t1 - first) // res_ns))
+        if j1 <= j0:
+            continue
+        j = np.arange(j0, j1)
+        lo = np.maximum(starts_ns[j], t0)
+        hi = np.minimum(starts_ns[j] + res_ns, t1)
+        overlap = np.clip((hi - lo) / 1e9, 0.0, None)
+        overlap = np.minimum(overlap, uncovered[j])
+        keep = overlap > 0
+        j, overlap = j[keep], overlap[keep]
+        if len(j) == 0 or excluded[j].any():
+            continue
+        for shape in (np.nan_to_num(fill_p[j]), pot[j], np.ones(len(j))):
+            w = np.clip(shape, 0.0, None) * overlap
+            if w.sum() > 0:
+                break
+        e_gap = de * w / w.sum()
+        rest = np.clip(uncovered[j] - overlap, 0.0, None)  # uncovered time outside this gap
+        e_rest = np.where(np.isfinite(fill_p[j]), fill_p[j], 0.0) * rest / 3600.0
+        result.e_wh[j] = np.asarray(e_meas_wh, dtype=float)[j] + e_gap + e_rest
+        result.p_w[j] = result.e_wh[j] / res_h
+        was_missing = result.source[j] == MISSING
+        result.source[j[was_missing]] = MODELLED
+        result.counter[j] = True
 
 
 def _fill_twilight(

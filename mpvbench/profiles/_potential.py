@@ -143,7 +143,7 @@ def _altitude_m(lat: float, lon: float) -> float:
 
 
 def potential_ac_w(
-    system: PotentialSystem, starts: pd.DatetimeIndex, resolution_s: float
+    system: PotentialSystem, starts: pd.DatetimeIndex, resolution_s: float, *, clip: bool = True
 ) -> np.ndarray:
     """Mean clear-sky AC power of each interval [W].
 
@@ -155,11 +155,16 @@ def potential_ac_w(
         Interval starts, tz-aware.
     resolution_s : float
         Interval length [s].
+    clip : bool, default True
+        Clip at the inverter rating; False: what an inverter of the same nominal efficiency
+        without a limit would deliver (what the modules could give: the clipping check of
+        :mod:`mpvbench.validate.clipping` compares a plateau with it).
 
     Returns
     -------
     array
-        Mean AC power over each interval [W], 0 at night, at most ``system.ac_power_w``.
+        Mean AC power over each interval [W], 0 at night, at most ``system.ac_power_w`` when
+        ``clip``.
     """
     starts = pd.DatetimeIndex(starts)
     if starts.tz is None:
@@ -205,10 +210,11 @@ def potential_ac_w(
     pdc = np.asarray(
         pvlib.pvsystem.pvwatts_dc(poa_eff, temp_cell, system.pdc0_w, GAMMA_PDC), dtype=float
     ) * (1.0 - SYSTEM_LOSS)
+    pac_w = system.ac_power_w if clip else max(system.ac_power_w, system.pdc0_w * 2.0)
     pac = np.asarray(
-        pvlib.inverter.pvwatts(pdc, system.ac_power_w / ETA_INV_NOM, eta_inv_nom=ETA_INV_NOM),
+        pvlib.inverter.pvwatts(pdc, pac_w / ETA_INV_NOM, eta_inv_nom=ETA_INV_NOM),
         dtype=float,
     )
-    pac = np.clip(np.nan_to_num(pac), 0.0, system.ac_power_w)
+    pac = np.clip(np.nan_to_num(pac), 0.0, pac_w)
     pac[np.asarray(solpos["apparent_zenith"]) >= 90.0] = 0.0
     return pac.reshape(len(starts), SUBSTEPS).mean(axis=1)

@@ -17,6 +17,13 @@ of the spans inside it, and its coverage the share of it that spans cover.
 A span's energy is spread uniformly over its time, so an interval boundary inside a span splits
 its energy by the share of its time on each side: the total energy of the spans is conserved
 exactly, whatever the resolution.
+
+The meter's counter is also followed on its own (:func:`counter_pairs`): every pair of
+consecutive readings that both carry a counter is a *counter span* with the counter's increase,
+whether the pair is a covered span or a gap. A counter that falls (a reset or a rollover) gives
+no span: its increase is unknown, and it is never read as negative energy. Counter spans across
+gaps constrain the gap filling (:func:`mpvbench.profiles._fill.constrain_to_counter`); all of
+them give the counter's energy per interval, against which the profiles are checked.
 """
 
 from __future__ import annotations
@@ -30,6 +37,9 @@ __all__ = [
     "COUNTER_MAX_W",
     "max_span_s",
     "resample_spans",
+    "counter_pairs",
+    "counter_energy",
+    "spread_spans",
 ]
 
 #: samples further apart than this multiple of the system's median spacing are a gap [-]
@@ -160,8 +170,19 @@ def resample_spans(
     iv = np.full(n, np.nan) if interval_s is None else np.asarray(interval_s, dtype=float)
     ok = np.isfinite(p) if valid is None else (np.asarray(valid, dtype=bool) & np.isfinite(p))
     start, end, energy = _spans(t, p, e, iv, ok, float(span_max_s), float(counter_max_w))
+    return spread_spans(b, start, end, energy)
+
+
+def spread_spans(
+    bounds: np.ndarray, start: np.ndarray, end: np.ndarray, energy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Energy and covered time per interval of disjoint spans, each spread uniformly over itself.
+
+    ``bounds``, ``start``, ``end`` in one unit of time (the covered time comes in that unit),
+    ``energy`` [Wh]; spans sorted by ``start``.
+    """
     if len(start) == 0:
-        zeros = np.zeros(max(len(b) - 1, 0))
+        zeros = np.zeros(max(len(bounds) - 1, 0))
         return zeros, zeros.copy()
     # cumulative energy and covered time are piecewise linear in time: exact at any boundary
     x = np.empty(2 * len(start))
@@ -173,6 +194,59 @@ def resample_spans(
     cum_t = np.empty_like(x)
     cum_t[0::2] = np.concatenate([[0.0], np.cumsum(dur)[:-1]])
     cum_t[1::2] = np.cumsum(dur)
-    e_at = np.interp(b, x, cum_e)
-    t_at = np.interp(b, x, cum_t)
+    e_at = np.interp(bounds, x, cum_e)
+    t_at = np.interp(bounds, x, cum_t)
     return np.diff(e_at), np.clip(np.diff(t_at), 0.0, None)
+
+
+def counter_pairs(
+    ts_ns: np.ndarray,
+    e_wh: np.ndarray,
+    *,
+    longer_than_s: float | None = None,
+    at_most_s: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Consecutive readings that both carry a counter: start [ns], end [ns], increase [Wh].
+
+    Parameters
+    ----------
+    ts_ns : array of int64
+        Reading times, sorted and unique [ns since the epoch].
+    e_wh : array
+        Cumulative counter [Wh], NaN where absent (a pair needs it on both readings).
+    longer_than_s, at_most_s : float, optional
+        Keep the pairs further apart than ``longer_than_s`` (gaps), or at most ``at_most_s``
+        apart (covered spans) [s].
+
+    Returns
+    -------
+    (t0_ns, t1_ns, de_wh)
+        The increase is negative where the counter fell (a reset or a rollover).
+    """
+    ts_ns = np.asarray(ts_ns, dtype=np.int64)
+    e = np.asarray(e_wh, dtype=float)
+    if len(ts_ns) < 2:
+        empty = np.zeros(0, dtype=np.int64)
+        return empty, empty.copy(), np.zeros(0)
+    dt = np.diff(ts_ns) / _NS
+    ok = np.isfinite(e[:-1]) & np.isfinite(e[1:])
+    if longer_than_s is not None:
+        ok &= dt > longer_than_s
+    if at_most_s is not None:
+        ok &= dt <= at_most_s
+    i = np.flatnonzero(ok)
+    return ts_ns[i], ts_ns[i + 1], e[i + 1] - e[i]
+
+
+def counter_energy(
+    ts_ns: np.ndarray, e_wh: np.ndarray, bounds_ns: np.ndarray, *, at_most_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The counter's energy [Wh] and the time it covers [s] per interval, from the counter spans
+    at most ``at_most_s`` long (a fallen counter gives none)."""
+    bounds_ns = np.asarray(bounds_ns, dtype=np.int64)
+    t0, t1, de = counter_pairs(ts_ns, e_wh, at_most_s=at_most_s)
+    keep = de >= 0.0
+    origin = int(bounds_ns[0]) if len(bounds_ns) else 0
+    return spread_spans(
+        (bounds_ns - origin) / _NS, (t0[keep] - origin) / _NS, (t1[keep] - origin) / _NS, de[keep]
+    )

@@ -35,6 +35,10 @@ logger = logging.getLogger(__name__)
 
 __all__ = [
     "CHECKS",
+    "INVALIDATING_CHECKS",
+    "EXCLUDING_CHECKS",
+    "INFO_CHECKS",
+    "METADATA_CHECKS",
     "Thresholds",
     "SystemInfo",
     "SunData",
@@ -51,6 +55,7 @@ __all__ = [
     "stamp_checks",
     "dst_gap",
     "clock_jump",
+    "inverted_sign",
     "estimate_orientation",
     "orientation_mismatch",
     "rating_mismatch",
@@ -70,9 +75,33 @@ CHECKS = (
     "duplicate_stamps",
     "dst_gap",
     "clock_jump",
+    "clipping",
+    "inverted_sign",
+    "energy_mismatch",
+    "counter_reset",
     "orientation_mismatch",
     "rating_mismatch",
 )
+#: checks whose flagged readings are not valid power for the profiles, in the order that names
+#: a fill's reason (``sensor_offline`` concerns the temperature only and leaves ``p_w`` alone)
+INVALIDATING_CHECKS = (
+    "outage",
+    "stuck",
+    "spike",
+    "negative_power",
+    "night_production",
+    "inverted_sign",
+    "not_commissioned",
+    "decommissioned",
+)
+#: checks whose periods are never filled: the system was not there, or its power has the
+#: wrong sign until ``invert_power`` is set and the files are ingested again
+EXCLUDING_CHECKS = ("not_commissioned", "decommissioned", "inverted_sign")
+#: checks whose findings are information only: the readings stay as measured
+INFO_CHECKS = ("clipping", "counter_reset")
+#: findings about a system's metadata rather than its readings (reported as findings, the
+#: stored period spans the system's readings)
+METADATA_CHECKS = ("orientation_mismatch", "rating_mismatch")
 
 # -- thresholds (module constants; overridable through Thresholds) ----------------------------
 #: sun elevation above which a reading is daylight [deg]
@@ -132,6 +161,52 @@ CLOCK_JUMP_TOLERANCE_STEPS = 3.0
 CLOCK_JUMP_MAX_S = 12 * 3600.0
 #: the shifted correlation must beat the unshifted one by this much [-]
 CLOCK_JUMP_MIN_GAIN = 0.1
+#: ... or fit well (at least this correlation) ... [-]
+CLOCK_JUMP_MIN_CORR = 0.9
+#: ... leaving at most this share of the variance unexplained that the unshifted one leaves
+#: (a smooth clear day still correlates 0.93 with itself an hour off) [-]
+CLOCK_JUMP_MAX_UNEXPLAINED_RATIO = 0.5
+#: power at both sides of a jump above which the energy counter can witness it [W]
+CLOCK_JUMP_COUNTER_MIN_P_W = 20.0
+#: a counter that advanced by less than this share of the energy the stamps' gap would hold
+#: continued through the jump: the data continued, the clock jumped [-]
+CLOCK_JUMP_COUNTER_MAX_SHARE = 0.5
+#: clipping: a reading within this share of the clipping level is on the plateau [-]
+CLIPPING_TOLERANCE_SHARE = 0.01
+#: ... or within this many watts of it (meters report whole watts and jitter by 1-2 W) [W]
+CLIPPING_TOLERANCE_W = 3.0
+#: a plateau lasts at least this long to be flagged as clipping [s]
+CLIPPING_MIN_DURATION_S = 900.0
+#: the system's unclipped clear-sky potential reaches this share of the level on the plateau
+#: (the potential comes from metadata and misses the system's own losses) [-]
+CLIPPING_MIN_POTENTIAL_SHARE = 0.9
+#: over a flagged plateau the potential varies by at least this share of the level (a flat
+#: power under a curved potential; a smooth noon peak is no plateau) [-]
+CLIPPING_MIN_SWING_SHARE = 0.05
+#: percentile of daylight power taken as the observed plateau level [%]
+CLIPPING_LEVEL_PERCENTILE = 99.5
+#: inverted_sign: daylight power below minus this is negative (standby is within it) [W]
+INVERTED_MIN_P_W = 5.0
+#: a day is inverted when its negative daylight energy is at least this many times its
+#: positive daylight energy ... [-]
+INVERTED_MIN_RATIO = 4.0
+#: ... and at least this much [Wh]
+INVERTED_MIN_WH = 20.0
+#: ... and the negated power follows the clear-sky GHI with at least this correlation [-]
+INVERTED_MIN_CORR = 0.3
+#: a load (not an inverter) draws by night too: the mean negative power by day must be this
+#: many times the mean negative power at night [-]
+INVERTED_DAY_NIGHT_RATIO = 5.0
+#: energy_mismatch: a day whose integrated power and counter differ by more than this share
+#: of the larger ... [-]
+ENERGY_MISMATCH_MAX_SHARE = 0.05
+#: ... and by more than this is a mismatch (counter resolution, low days) [Wh]
+ENERGY_MISMATCH_MIN_WH = 20.0
+#: consecutive readings further apart than this multiple of the typical step are a gap:
+#: neither the power nor the counter across it is compared [-]
+ENERGY_MAX_SPAN_FACTOR = 3.0
+#: a counter that falls by more than this was reset or rolled over [Wh]
+COUNTER_RESET_MIN_DROP_WH = 0.5
 #: orientation: at most this many clear days are fitted [-]
 ORIENTATION_MAX_DAYS = 12
 #: a day is clear when its total variation is at most this times twice its peak [-]
@@ -185,6 +260,25 @@ class Thresholds:
     clock_jump_tolerance_steps: float = CLOCK_JUMP_TOLERANCE_STEPS
     clock_jump_max_s: float = CLOCK_JUMP_MAX_S
     clock_jump_min_gain: float = CLOCK_JUMP_MIN_GAIN
+    clock_jump_min_corr: float = CLOCK_JUMP_MIN_CORR
+    clock_jump_max_unexplained_ratio: float = CLOCK_JUMP_MAX_UNEXPLAINED_RATIO
+    clock_jump_counter_min_p_w: float = CLOCK_JUMP_COUNTER_MIN_P_W
+    clock_jump_counter_max_share: float = CLOCK_JUMP_COUNTER_MAX_SHARE
+    clipping_tolerance_share: float = CLIPPING_TOLERANCE_SHARE
+    clipping_tolerance_w: float = CLIPPING_TOLERANCE_W
+    clipping_min_duration_s: float = CLIPPING_MIN_DURATION_S
+    clipping_min_potential_share: float = CLIPPING_MIN_POTENTIAL_SHARE
+    clipping_min_swing_share: float = CLIPPING_MIN_SWING_SHARE
+    clipping_level_percentile: float = CLIPPING_LEVEL_PERCENTILE
+    inverted_min_p_w: float = INVERTED_MIN_P_W
+    inverted_min_ratio: float = INVERTED_MIN_RATIO
+    inverted_min_wh: float = INVERTED_MIN_WH
+    inverted_min_corr: float = INVERTED_MIN_CORR
+    inverted_day_night_ratio: float = INVERTED_DAY_NIGHT_RATIO
+    energy_mismatch_max_share: float = ENERGY_MISMATCH_MAX_SHARE
+    energy_mismatch_min_wh: float = ENERGY_MISMATCH_MIN_WH
+    energy_max_span_factor: float = ENERGY_MAX_SPAN_FACTOR
+    counter_reset_min_drop_wh: float = COUNTER_RESET_MIN_DROP_WH
     orientation_max_days: int = ORIENTATION_MAX_DAYS
     orientation_max_roughness: float = ORIENTATION_MAX_ROUGHNESS
     orientation_azimuth_tol_deg: float = ORIENTATION_AZIMUTH_TOL_DEG
@@ -384,8 +478,13 @@ def outage(
     return _series(out, readings)
 
 
-def commissioning(readings: pd.DataFrame, th: Thresholds) -> tuple[pd.Series, pd.Series]:
+def commissioning(
+    readings: pd.DataFrame, th: Thresholds, *, p_w: np.ndarray | None = None
+) -> tuple[pd.Series, pd.Series]:
     """Leading and trailing spans without production: not yet commissioned, decommissioned.
+
+    ``p_w`` [W], optional: the power to judge instead of the readings' (generation positive,
+    e.g. the negated power of days an :func:`inverted_sign` meter counts negative).
 
     Returns
     -------
@@ -393,7 +492,7 @@ def commissioning(readings: pd.DataFrame, th: Thresholds) -> tuple[pd.Series, pd
         The readings before the first and after the last reading above
         :data:`PRODUCTION_MIN_P_W`, where that span lasts :data:`COMMISSIONING_MIN_S`.
     """
-    p = readings["p_w"].to_numpy(dtype=float)
+    p = readings["p_w"].to_numpy(dtype=float) if p_w is None else np.asarray(p_w, dtype=float)
     t = _epoch_s(readings["ts"])
     n = len(p)
     lead = np.zeros(n, dtype=bool)
@@ -413,12 +512,23 @@ def commissioning(readings: pd.DataFrame, th: Thresholds) -> tuple[pd.Series, pd
     return _series(lead, readings), _series(trail, readings)
 
 
-def stuck(readings: pd.DataFrame, th: Thresholds) -> pd.Series:
+def stuck(
+    readings: pd.DataFrame, th: Thresholds, *, plateau: np.ndarray | None = None
+) -> pd.Series:
     """Power frozen at one non-zero value for :data:`STUCK_MIN_DURATION_S` or longer.
 
     :func:`pvanalytics.quality.gaps.stale_values_round` with a window of the readings in that
     duration (at least :data:`STUCK_MIN_READINGS`), marking the whole run; only values above
     :data:`STUCK_MIN_P_W` count (night zeros and standby repeat legitimately).
+
+    Parameters
+    ----------
+    plateau : numpy.ndarray of bool, optional
+        Readings an inverter limit explains (on the clipping level while the clear-sky
+        potential exceeds it: :func:`mpvbench.validate.clipping.plateau_candidates`). A frozen
+        run is not stuck when no more than :data:`STUCK_MIN_DURATION_S` of it lies outside
+        them (the plateau's edges, where the modelled potential crosses the level); a run that
+        goes on where no limit can explain it is stuck as a whole: one frozen value.
     """
     p = readings["p_w"].astype(float).reset_index(drop=True)
     t = _epoch_s(readings["ts"])
@@ -430,6 +540,12 @@ def stuck(readings: pd.DataFrame, th: Thresholds) -> pd.Series:
         return _series(np.zeros(len(p), bool), readings)
     stale = stale_values_round(p, window=window, decimals=th.stuck_decimals, mark="all")
     mask = stale.to_numpy(dtype=bool) & (p.to_numpy() > th.stuck_min_p_w)
+    if plateau is not None and mask.any():
+        plateau = np.asarray(plateau, dtype=bool)
+        for a, b in zip(*_runs(mask)):
+            unexplained = int((~plateau[a:b]).sum())
+            if unexplained * step < th.stuck_min_duration_s:
+                mask[a:b] = False  # an inverter limit holds the power there
     return _series(mask, readings)
 
 
@@ -466,6 +582,95 @@ def night_production(readings: pd.DataFrame, sun: SunData, th: Thresholds) -> pd
     (a clock or time-zone error, or a meter counting something else)."""
     p = readings["p_w"].to_numpy(dtype=float)
     return _series(night(sun, th) & (p > th.night_min_p_w), readings)
+
+
+def _solar_day(t_s: np.ndarray, system: SystemInfo) -> np.ndarray:
+    """Day number of each stamp [s] on the local solar clock (days break at solar midnight)."""
+    lon = float(system.longitude_deg) if system.longitude_deg is not None else 0.0
+    return np.floor((t_s + lon / 15.0 * 3600.0) / 86400.0).astype(np.int64)
+
+
+def _weights_s(t_s: np.ndarray, span_max_s: float) -> np.ndarray:
+    """Time each reading stands for [s]: to the next reading, at most ``span_max_s``."""
+    if len(t_s) == 0:
+        return np.zeros(0)
+    dt = np.diff(t_s, append=t_s[-1])
+    dt[-1] = np.median(dt[:-1]) if len(dt) > 1 else 0.0
+    return np.clip(dt, 0.0, span_max_s)
+
+
+def inverted_sign(
+    readings: pd.DataFrame, sun: SunData, system: SystemInfo, th: Thresholds
+) -> tuple[pd.Series, dict]:
+    """Days whose daylight power is mostly negative with a clear-sky shape: a meter that counts
+    generation as negative (the hint: ``invert_power = true`` in ``systems.toml``).
+
+    Per solar day, the daylight readings' negative energy (below
+    :data:`INVERTED_MIN_P_W`) must be at least :data:`INVERTED_MIN_WH` and
+    :data:`INVERTED_MIN_RATIO` times their positive energy, the negated power must correlate
+    with the clear-sky GHI by :data:`INVERTED_MIN_CORR`, and the mean negative power by day must
+    be :data:`INVERTED_DAY_NIGHT_RATIO` times that at night (a load draws by night too). Days
+    without production either way (no daylight energy above the minimum) take the verdict of
+    the day before them (of the first decided day at the start).
+
+    Returns
+    -------
+    (mask, info)
+        ``mask``: every reading of an inverted day; ``info``: ``days`` (decided),
+        ``inverted_days``, ``corr`` (median over the inverted days).
+    """
+    p = readings["p_w"].to_numpy(dtype=float)
+    n = len(p)
+    info: dict = {"days": 0, "inverted_days": 0}
+    out = np.zeros(n, dtype=bool)
+    if n < 10 or not system.located:
+        return _series(out, readings), info
+    t = _epoch_s(readings["ts"])
+    step = typical_step_s(t)
+    w = _weights_s(t, th.energy_max_span_factor * step) / 3600.0
+    lit = daylight(sun, th) & np.isfinite(p)
+    dark = night(sun, th) & np.isfinite(p)
+    day = _solar_day(t, system)
+    d0 = int(day.min())
+    d = day - d0
+    n_days = int(d.max()) + 1
+    pz = np.nan_to_num(p)
+    neg = np.where(pz < -th.inverted_min_p_w, -pz, 0.0)
+    pos = np.where(pz > th.inverted_min_p_w, pz, 0.0)
+
+    def per_day(values, mask):
+        return np.bincount(d[mask], weights=values[mask], minlength=n_days)
+
+    neg_wh = per_day(neg * w, lit)
+    pos_wh = per_day(pos * w, lit)
+    cnt = per_day(np.ones(n), lit)
+    x, y = -pz, np.nan_to_num(sun.ghi_clearsky)
+    sx, sy = per_day(x, lit), per_day(y, lit)
+    sxx, syy, sxy = per_day(x * x, lit), per_day(y * y, lit), per_day(x * y, lit)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cov = sxy - sx * sy / cnt
+        var = (sxx - sx * sx / cnt) * (syy - sy * sy / cnt)
+        corr = np.where(var > 0, cov / np.sqrt(var), np.nan)
+        mean_neg_day = per_day(neg, lit) / cnt
+        n_night = per_day(np.ones(n), dark)
+        night_all = float(neg[dark].mean()) if dark.any() else 0.0
+        mean_neg_night = np.where(n_night > 0, per_day(neg, dark) / n_night, night_all)
+    decided = (neg_wh >= th.inverted_min_wh) | (pos_wh >= th.inverted_min_wh)
+    inverted = (
+        decided
+        & (neg_wh >= th.inverted_min_wh)
+        & (neg_wh >= th.inverted_min_ratio * pos_wh)
+        & (np.nan_to_num(corr) >= th.inverted_min_corr)
+        & (mean_neg_day >= th.inverted_day_night_ratio * mean_neg_night)
+    )
+    info["days"] = int(decided.sum())
+    info["inverted_days"] = int(inverted.sum())
+    if not inverted.any():
+        return _series(out, readings), info
+    info["corr"] = float(np.nanmedian(corr[inverted]))
+    state = pd.Series(np.where(decided, inverted.astype(float), np.nan)).ffill().bfill()
+    verdict = state.to_numpy() > 0.5
+    return _series(verdict[d], readings), info
 
 
 def sensor_offline(
@@ -615,14 +820,22 @@ def clock_jump(
     *,
     reference: pd.Series | None = None,
 ) -> pd.Series:
-    """Segments whose clock ran whole hours off: backward steps in file order, or a forward jump
-    of whole hours after which the power fits a reference better when shifted back.
+    """Segments whose clock ran whole hours off while the data went on: backward steps in file
+    order (a repeated hour), or a forward jump of whole hours (a skipped hour) after which the
+    data continue where they were.
 
-    The forward jump is confirmed when the segment's power correlates better with the
-    reference shifted back by the jump (by :data:`CLOCK_JUMP_MIN_GAIN`), or, for loggers of
-    60 s or less whose jump is whole hours to a quarter step (a logger outage is not), unless
-    the shifted reference fits clearly worse. A clipped segment (flat at the rating) carries no
-    shape, so the second rule is what finds it.
+    A logger gap that simply resumes (on the hour or not) is no clock jump: its stamps are
+    right. A forward jump is confirmed only by evidence that the data continued through it:
+
+    - the energy counter: across the jump it advanced by less than
+      :data:`CLOCK_JUMP_COUNTER_MAX_SHARE` of the energy the stamps' gap would hold at the
+      power on both sides (both above :data:`CLOCK_JUMP_COUNTER_MIN_P_W`) — the meter saw one
+      step pass, not an hour (a clipped segment, flat at the rating, is found this way too);
+    - the day profile: the segment's power correlates better with the reference shifted back
+      by the jump than unshifted, by :data:`CLOCK_JUMP_MIN_GAIN`; or the shifted reference fits
+      it well (:data:`CLOCK_JUMP_MIN_CORR`) and leaves at most
+      :data:`CLOCK_JUMP_MAX_UNEXPLAINED_RATIO` of the variance unexplained that the unshifted
+      one leaves (on a clear day the shape an hour off still correlates by 0.9 or more).
 
     Parameters
     ----------
@@ -645,6 +858,20 @@ def clock_jump(
         files = sf.cat.codes.to_numpy()
     rows = readings["source_row"].to_numpy(dtype=np.int64)
     order = np.lexsort((rows, files)) if files is not None else np.argsort(rows, kind="stable")
+    e = (
+        readings["e_wh"].to_numpy(dtype=float, na_value=np.nan)
+        if "e_wh" in readings
+        else np.full(n, np.nan)
+    )
+
+    def _counter_continued(i: int, j: int) -> bool:
+        """The counter from reading i to j advanced by a step's energy, not the stamps' gap's."""
+        de = e[j] - e[i]
+        if not np.isfinite(de) or de < 0 or min(p[i], p[j]) < th.clock_jump_counter_min_p_w:
+            return False
+        gap_wh = 0.5 * (p[i] + p[j]) * (t[j] - t[i]) / 3600.0
+        return bool(de <= th.clock_jump_counter_max_share * gap_wh)
+
     tf = t[order]
     same_file = np.ones(n, dtype=bool)
     if files is not None:
@@ -688,9 +915,11 @@ def clock_jump(
             ref_back = np.interp(ts_seg - shift, t, ghi)
         c_now, c_back = _corr(p[seg], ref_now), _corr(p[seg], ref_back)
         gain = c_back - c_now if np.isfinite(c_back) and np.isfinite(c_now) else float("nan")
-        # a gap of whole hours to a quarter step is itself evidence for a jittered logger
-        exact = step <= 60.0 and abs(dtf[k] - step - shift) <= 0.25 * step
-        if gain >= th.clock_jump_min_gain or (exact and not gain <= -th.clock_jump_min_gain):
+        better = gain >= th.clock_jump_min_gain or (
+            c_back >= th.clock_jump_min_corr
+            and 1.0 - c_back**2 <= th.clock_jump_max_unexplained_ratio * (1.0 - c_now**2)
+        )
+        if better or _counter_continued(order[k - 1], order[k]):
             out[seg] = True
     return _series(out, readings)
 

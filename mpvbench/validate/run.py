@@ -39,6 +39,9 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 from mpvbench.errors import ConfigError, StoreError
 from mpvbench.validate import checks as C
+from mpvbench.validate import clipping as CL
+from mpvbench.validate import counter as CT
+from mpvbench.validate.checks import INVALIDATING_CHECKS as INVALIDATING
 from mpvbench.validate.schemas import SCHEMAS, Failure, arrow_to_pandas, validate_frame
 
 logger = logging.getLogger(__name__)
@@ -51,10 +54,17 @@ SCHEMA_BATCH_ROWS = 1_000_000
 N_EXAMPLES = 3
 #: periods kept per system and check in the report (the flags table has all)
 N_PERIODS_REPORTED = 20
+#: a system whose energy from power and from its counter differ by more than this share gets a
+#: warning in its summary line [-]
+SUMMARY_MAX_MISMATCH_SHARE = 0.05
+#: a system whose valid readings hold less energy than this has "no measured energy" [Wh]
+SUMMARY_MIN_ENERGY_WH = 1.0
+#: appended to the detail of a metadata finding
+METADATA_SUFFIX = " (metadata finding; the readings are not in doubt)"
 #: resolution of the same-site comparisons (production, temperature, clock reference) [s]
 SITE_BUCKET_S = 300
 
-_READING_COLUMNS = ["ts", "p_w", "temp_c", "interval_s", "source_file", "source_row"]
+_READING_COLUMNS = ["ts", "p_w", "e_wh", "temp_c", "interval_s", "source_file", "source_row"]
 
 
 @dataclass
@@ -264,24 +274,95 @@ def _site_buckets(store) -> pd.DataFrame:
 
 
 def _merge_periods(
-    system_id: str, ts: pd.Series, mask: np.ndarray, check: str, detail: str, vid: str
+    system_id: str,
+    ts: pd.Series,
+    mask: np.ndarray,
+    check: str,
+    detail: str | Sequence[str],
+    vid: str,
+    severity: str = "warning",
 ) -> pd.DataFrame:
+    """The merged periods of one check's mask; ``detail``: one text, or one per period."""
     starts, ends = C._runs(mask)
     if len(starts) == 0:
         return pd.DataFrame(columns=_schema.FLAGS.names)
     t = pd.DatetimeIndex(ts)
+    if isinstance(detail, str):
+        texts: Any = detail
+    else:
+        texts = list(detail)
+        if len(texts) != len(starts):  # per-event texts of events merged into fewer periods
+            texts = ["; ".join(texts)] * len(starts) if texts else ""
     return pd.DataFrame(
         {
             "system_id": system_id,
             "start": t[starts],
             "end": t[ends - 1],
             "check": check,
-            "severity": "warning",
-            "detail": detail,
+            "severity": severity,
+            "detail": texts,
             "n_readings": (ends - starts).astype(np.int64),
             "validation_id": vid,
         }
     )
+
+
+def _ingest_rejections(store) -> dict[str, tuple[int, int]]:
+    """Per system: rows quarantined and rows recorded as exact duplicates at ingest."""
+    out: dict[str, list[int]] = {}
+    for k, table in enumerate(("quarantine", "duplicates")):
+        if table not in store.manifest:
+            continue
+        try:
+            counts = store.sql(
+                f"SELECT system_id, count(*) AS n FROM {table} "
+                "WHERE system_id IS NOT NULL GROUP BY 1"
+            )
+        except StoreError:
+            continue
+        for row in counts.itertuples():
+            out.setdefault(str(row.system_id), [0, 0])[k] = int(row.n)
+    return {sid: (q, d) for sid, (q, d) in out.items()}
+
+
+def _summary(sid: str, n: int, notes: dict, details: dict, rejected: dict) -> dict:
+    """The per-system line of the report: readings, rejected share, energies, doubts, warnings."""
+    q, d = rejected.get(sid, (0, 0))
+    energy = notes.get("energy", {})
+    power, counter = energy.get("power_wh"), energy.get("counter_wh")
+    mismatch = (power - counter) / counter if counter else None
+    warnings = []
+    if energy.get("valid_power_wh", 0.0) < SUMMARY_MIN_ENERGY_WH:
+        by = energy.get("doubted_by") or {}
+        why = (
+            "every reading is flagged " + ", ".join(f"{c} ({k:,})" for c, k in by.items())
+            if by
+            else "the readings hold no production"
+        )
+        warnings.append(f"no measured energy: {why}")
+        if "inverted_sign" in by:
+            warnings.append(details["inverted_sign"])
+    if mismatch is not None and abs(mismatch) > SUMMARY_MAX_MISMATCH_SHARE:
+        warnings.append(
+            f"the power's energy and the counter's differ by {mismatch:+.1%} "
+            f"(more than {SUMMARY_MAX_MISMATCH_SHARE:.0%}): see energy_mismatch"
+        )
+    total = n + q + d
+    return {
+        "readings": n,
+        "quarantined": q,
+        "duplicates": d,
+        "rejected_share": q / total if total else 0.0,
+        "power_all_wh": energy.get("power_all_wh"),
+        "power_wh": power,
+        "counter_wh": counter,
+        "mismatch_share": mismatch,
+        "valid_power_wh": energy.get("valid_power_wh"),
+        "counter_resets": energy.get("resets", 0),
+        "doubted_share": energy.get("doubted_share", 0.0),
+        "doubted_by": energy.get("doubted_by", {}),
+        "warnings": warnings,
+    }
 
 
 def _lookup(series: pd.Series, keys: np.ndarray, missing) -> np.ndarray:
@@ -294,6 +375,33 @@ def _lookup(series: pd.Series, keys: np.ndarray, missing) -> np.ndarray:
     return np.where(index[pos] == keys, values[pos], missing)
 
 
+def _potential_w(t_s: np.ndarray, system: C.SystemInfo, sun: C.SunData) -> np.ndarray | None:
+    """The system's unclipped clear-sky AC potential at epoch seconds ``t_s`` [W].
+
+    pvlib's chain of :func:`mpvbench.profiles._potential.potential_ac_w` without the inverter
+    limit, as 5-minute means on the sun's grid, interpolated; None without coordinates or
+    module power (a limit cannot be told from a frozen meter without it).
+    """
+    if not system.located or not system.dc_power_w or "grid" not in sun.extra or len(t_s) == 0:
+        return None
+    from mpvbench.profiles._potential import PotentialSystem, potential_ac_w
+
+    ps = PotentialSystem.from_row(
+        {
+            "latitude_deg": system.latitude_deg,
+            "longitude_deg": system.longitude_deg,
+            "tilt_deg": system.tilt_deg,
+            "azimuth_deg": system.azimuth_deg,
+            "dc_power_w": system.dc_power_w,
+            "ac_power_w": system.ac_power_w,
+        }
+    )
+    grid = sun.extra["grid"]
+    pot = potential_ac_w(ps, grid, float(C._GRID_S), clip=False)
+    xg = grid.asi8.astype(np.float64) / 1e9 + C._GRID_S / 2
+    return np.interp(t_s, xg, pot)
+
+
 def validate_system(
     readings: pd.DataFrame,
     system: C.SystemInfo,
@@ -301,7 +409,7 @@ def validate_system(
     *,
     site: pd.DataFrame | None = None,
     ratings: dict[str, float] | None = None,
-) -> tuple[dict[str, np.ndarray], dict[str, str], dict]:
+) -> tuple[dict[str, np.ndarray], dict[str, Any], dict]:
     """Run every check on one system's readings.
 
     Parameters
@@ -320,19 +428,40 @@ def validate_system(
     -------
     (masks, details, notes)
         ``masks``: check name -> boolean array aligned to ``readings``; ``details``: check
-        name -> text; ``notes``: what the checks could not do or assumed.
+        name -> text, or a list of one text per flagged period; ``notes``: what the checks
+        could not do or assumed, and the system's energies (``energy``).
     """
     if not isinstance(readings.index, pd.RangeIndex) or readings.index.start != 0:
         readings = readings.reset_index(drop=True)
     n = len(readings)
     notes: dict[str, Any] = {}
-    sun = C.sun_data(C._midpoints(readings), system)
+    t_mid = C._midpoints(readings)
+    sun = C.sun_data(t_mid, system)
     if not system.located:
         notes["sun"] = "no coordinates: daylight, outage, night and orientation checks skipped"
     masks: dict[str, np.ndarray] = {}
-    details: dict[str, str] = {}
+    details: dict[str, Any] = {}
+    p = readings["p_w"].to_numpy(dtype=float)
+    lit = C.daylight(sun, th)
 
-    lead, trail = C.commissioning(readings, th)
+    # a meter that counts generation as negative explains the other power findings of its days
+    inverted, inv_info = C.inverted_sign(readings, sun, system, th)
+    inverted = inverted.to_numpy()
+    masks["inverted_sign"] = inverted
+    if inverted.any():
+        details["inverted_sign"] = (
+            f"daylight power is negative on {inv_info['inverted_days']} of {inv_info['days']} "
+            f"days and follows the clear-sky shape (r = {inv_info['corr']:.2f}): the meter counts "
+            f"generation as negative; set invert_power = true under [systems.{system.system_id}] "
+            "in systems.toml and ingest the raw files into a new store"
+        )
+    else:
+        details["inverted_sign"] = (
+            f"daylight power below -{th.inverted_min_p_w:g} W with a clear-sky shape"
+        )
+    p_gen = np.where(inverted, -p, p)
+
+    lead, trail = C.commissioning(readings, th, p_w=p_gen)
     masks["not_commissioned"] = lead.to_numpy()
     details["not_commissioned"] = f"no reading above {th.production_min_p_w:g} W before this"
     masks["decommissioned"] = trail.to_numpy()
@@ -340,6 +469,7 @@ def validate_system(
     explained = masks["not_commissioned"] | masks["decommissioned"]
 
     site_producing = None
+    site_known = None
     site_temp = None
     reference = None
     bucket = np.floor(C._epoch_s(readings["ts"]) / SITE_BUCKET_S) * SITE_BUCKET_S
@@ -348,9 +478,10 @@ def validate_system(
         site = site.copy()
         site["t"] = C._epoch_s(site["bucket"])
         share = site["system_id"].map(lambda s: ratings.get(s) or 600.0)
-        site["producing"] = site["p_w"] > th.site_producing_share * share
+        site["producing"] = site["p_w"].abs() > th.site_producing_share * share
         prod = site.groupby("t")["producing"].any()
         site_producing = _lookup(prod, bucket, False).astype(bool)
+        site_known = _lookup(pd.Series(True, index=prod.index), bucket, False).astype(bool)
         temps = site.dropna(subset=["temp_c"])
         counts = temps.groupby("t")["temp_c"].count()
         med = temps.groupby("t")["temp_c"].median().where(counts >= 2)
@@ -364,7 +495,7 @@ def validate_system(
 
     if system.located:
         masks["outage"] = C.outage(
-            readings, sun, th, site_producing=site_producing, exclude=explained
+            readings, sun, th, site_producing=site_producing, exclude=explained | inverted
         ).to_numpy()
         details["outage"] = (
             f"p_w <= {th.outage_max_p_w:g} W while clear-sky GHI > "
@@ -381,18 +512,37 @@ def validate_system(
         f"temp_c exactly 0.0 for >= {th.sensor_zero_min_run} readings, or > "
         f"{th.sensor_site_max_diff_k:g} K from the site's other plugs"
     )
-    masks["stuck"] = C.stuck(readings, th).to_numpy()
-    details["stuck"] = (
-        f"p_w > {th.stuck_min_p_w:g} W unchanged (to {th.stuck_decimals} decimals) for >= "
-        f"{th.stuck_min_duration_s / 60:g} min"
-    )
     masks["spike"] = C.spike(readings, system, th).to_numpy()
     details["spike"] = (
         f"p_w > {th.spike_rating_factor:g} x inverter rating"
         + (f" ({system.ac_power_w:g} W)" if system.ac_power_w else " (no rating: skipped)")
         + f" and > {th.spike_jump_share:g} x rating above its neighbours"
     )
-    masks["negative_power"] = C.negative_power(readings, th).to_numpy()
+
+    # clipping first: the stuck check spares a plateau that an inverter limit explains
+    potential = _potential_w(t_mid, system, sun) if system.located else None
+    levels = CL.clipping_levels(readings, system, th, daylight=lit, exclude=masks["spike"])
+    candidate, level_of = CL.plateau_candidates(
+        readings, levels, potential, th, daylight=lit,
+        site_producing=site_producing, site_known=site_known,
+    )  # fmt: skip
+    masks["stuck"] = C.stuck(readings, th, plateau=candidate).to_numpy()
+    details["stuck"] = (
+        f"p_w > {th.stuck_min_p_w:g} W unchanged (to {th.stuck_decimals} decimals) for >= "
+        f"{th.stuck_min_duration_s / 60:g} min, not explained by an inverter limit"
+    )
+    masks["clipping"] = CL.clipping(
+        readings, candidate, level_of, potential, th, stuck=masks["stuck"]
+    ).to_numpy()
+    del candidate
+    if potential is None:
+        notes["clipping"] = (
+            "no coordinates or module power: no clear-sky potential, clipping not detected"
+        )
+    clipped_levels = sorted({float(x) for x in level_of[masks["clipping"]]})
+    details["clipping"] = _clipping_detail(clipped_levels, system, th)
+    del level_of, potential
+    masks["negative_power"] = C.negative_power(readings, th).to_numpy() & ~inverted
     details["negative_power"] = f"p_w < {th.negative_min_p_w:g} W"
     irregular, duplicate, stamp_info = C.stamp_checks(readings, th)
     masks["irregular_stamps"] = irregular.to_numpy()
@@ -413,22 +563,74 @@ def validate_system(
     details["dst_gap"] = f"one-hour gap or repeated hour at a DST change of {system.timezone}"
     masks["clock_jump"] = C.clock_jump(readings, sun, th, reference=reference).to_numpy()
     details["clock_jump"] = (
-        "whole-hour forward jump (or backward step) in file order; the power fits "
+        "whole-hour backward step, or forward jump after which the data continue (the energy "
+        "counter advanced by one step, or the power fits "
         + ("the same-site systems" if reference is not None else "the clear-sky shape")
-        + " better shifted back"
+        + " better shifted back)"
     )
+
+    # the energy counter as a witness
+    steps = CT.counter_steps(readings, th)
+    masks["counter_reset"] = CT.counter_reset(
+        readings, steps, exclude=masks["clock_jump"]
+    ).to_numpy()
+    resets = np.flatnonzero(masks["counter_reset"])
+    e_all = readings["e_wh"].to_numpy(dtype=float, na_value=np.nan) if "e_wh" in readings else None
+    details["counter_reset"] = [
+        f"the energy counter fell from {e_all[i - 1]:.1f} Wh to {e_all[i]:.1f} Wh (a reset or "
+        "a rollover): the energy of that step is taken from the power"
+        for i in resets
+    ] or "the energy counter fell (a reset or a rollover)"
+    mismatch, days = CT.energy_mismatch(readings, steps, system, th, exclude=inverted)
+    masks["energy_mismatch"] = mismatch.to_numpy()
+    details["energy_mismatch"] = [
+        f"{d['day']}: the power integrates to {d['power_wh']:.0f} Wh, the energy counter rose "
+        f"by {d['counter_wh']:.0f} Wh ({_signed_share(d['power_wh'], d['counter_wh'])})"
+        for d in days
+    ] or (
+        f"a solar day whose power and counter energies differ by > "
+        f"{th.energy_mismatch_max_share:.0%} (and > {th.energy_mismatch_min_wh:g} Wh)"
+    )
+    doubted = np.zeros(n, dtype=bool)
+    for check in INVALIDATING:
+        if check in masks:
+            doubted |= masks[check]
+    totals = CT.energy_totals(steps, valid=~doubted)
+    totals["doubted_share"] = float(doubted.mean()) if n else 0.0
+    totals["doubted_by"] = {
+        c: int(masks[c].sum()) for c in INVALIDATING if c in masks and masks[c].any()
+    }
+    notes["energy"] = totals
+    del steps
+
     # metadata against data: system-level findings (the period spans the system's readings)
-    suspect = masks["spike"] | explained | masks.get("outage", np.zeros(n, bool))
+    suspect = masks["spike"] | explained | masks.get("outage", np.zeros(n, bool)) | inverted
     bad, text, peak = C.rating_mismatch(readings, system, th, exclude=masks["spike"])
     notes["observed_peak_w"] = peak
     masks["rating_mismatch"] = np.full(n, bad)
-    details["rating_mismatch"] = text + " (metadata finding; the readings are not in doubt)"
+    details["rating_mismatch"] = text + METADATA_SUFFIX
     est = C.estimate_orientation(readings, system, th, exclude=suspect) if system.located else None
     bad, text = C.orientation_mismatch(est, system, th)
     notes["orientation"] = est
     masks["orientation_mismatch"] = np.full(n, bad)
-    details["orientation_mismatch"] = text + " (metadata finding; the readings are not in doubt)"
+    details["orientation_mismatch"] = text + METADATA_SUFFIX
     return masks, details, notes
+
+
+def _signed_share(power_wh: float, counter_wh: float) -> str:
+    if counter_wh > 0:
+        return f"power {(power_wh - counter_wh) / counter_wh:+.1%} against the counter"
+    return "the counter did not rise"
+
+
+def _clipping_detail(levels: list[float], system: C.SystemInfo, th: C.Thresholds) -> str:
+    where = " and ".join(f"{lv:.0f} W" for lv in levels) if levels else "an inverter limit"
+    rating = f" (rating {system.ac_power_w:.0f} W)" if system.ac_power_w else ""
+    return (
+        f"power flat at {where}{rating} for >= {th.clipping_min_duration_s / 60:g} min while the "
+        "clear-sky potential exceeds it: the inverter clips (information only; the readings "
+        "stay measured)"
+    )
 
 
 def _release_memory() -> None:
@@ -591,6 +793,7 @@ def validate_store(
         row["system_id"]: C.SystemInfo.from_row(row) for row in systems.to_dict(orient="records")
     }
     buckets = _site_buckets(store) if targets else None
+    rejected = _ingest_rejections(store)
     store.close()  # DuckDB keeps the aggregation's memory while its connection lives
     ratings = {sid: s.ac_power_w for sid, s in info.items()}
 
@@ -637,10 +840,16 @@ def validate_store(
                 entry["checks"][check] = {"skipped": True, "detail": notes.get("sun", "")}
                 continue
             mask = masks[check]
-            periods = _merge_periods(sid, readings["ts"], mask, check, details[check], vid)
+            severity = "info" if check in C.INFO_CHECKS else "warning"
+            periods = _merge_periods(
+                sid, readings["ts"], mask, check, details[check], vid, severity
+            )
             flag_frames.append(periods)
             k = int(mask.sum())
+            text = details[check] if isinstance(details[check], str) else "; ".join(details[check])
             entry["checks"][check] = {
+                "severity": severity,
+                "metadata": check in C.METADATA_CHECKS,
                 "n_flagged": k,
                 "share": k / n if n else 0.0,
                 "n_periods": len(periods),
@@ -653,7 +862,7 @@ def validate_store(
                     for r in periods.head(N_PERIODS_REPORTED).itertuples()
                 ],
                 "examples": _examples(readings, mask),
-                "detail": details[check],
+                "detail": text,
             }
             val_rows.append(
                 {
@@ -661,15 +870,16 @@ def validate_store(
                     "started_at": started,
                     "system_id": sid,
                     "check": check,
-                    "severity": "warning",
+                    "severity": severity,
                     "n_readings": n,
                     "n_flagged": k,
                     "share_flagged": k / n if n else 0.0,
                     "n_periods": len(periods),
                     "thresholds": json.dumps(th.as_dict(), sort_keys=True),
-                    "detail": details[check],
+                    "detail": text,
                 }
             )
+        entry["summary"] = _summary(sid, n, notes, details, rejected)
         report.systems[sid] = entry
         del readings, masks
         _release_memory()  # one system's arrays are gone before the next one's are made

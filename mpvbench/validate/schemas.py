@@ -53,7 +53,7 @@ _ARROW_TO_PANDAS = {
     pyarrow.bool_(): pd.BooleanDtype(),
 }
 
-SEVERITIES = ["error", "warning"]
+SEVERITIES = ["error", "warning", "info"]
 SOURCES = ["measured", "interpolated", "modelled", "missing"]
 INGEST_STATUS = ["ok", "failed", "skipped"]
 
@@ -314,7 +314,10 @@ FLAGS = pa.DataFrameSchema(
         "start": _col(UTC_US, "First flagged reading, tz-aware UTC."),
         "end": _col(UTC_US, "Last flagged reading (inclusive), tz-aware UTC."),
         "check": _text("Quality check that flagged the period (outage, stuck, spike, ...)."),
-        "severity": _text("error (schema) or warning (data quality).", isin=SEVERITIES),
+        "severity": _text(
+            "error (schema), warning (data quality) or info (a finding that doubts no reading).",
+            isin=SEVERITIES,
+        ),
         "detail": _note("What was found, with the threshold used."),
         "n_readings": _col("Int64", "Flagged readings in the period [-].", pa.Check.ge(1)),
         "validation_id": _text("Validation run that wrote the row."),
@@ -354,7 +357,10 @@ VALIDATIONS = pa.DataFrameSchema(
         "started_at": _col(UTC_US, "Start of the validation run, tz-aware UTC."),
         "system_id": _text("System checked; null for a table-level check.", nullable=True),
         "check": _text("Quality check, or schema:<table> for a schema check."),
-        "severity": _text("error (schema) or warning (data quality).", isin=SEVERITIES),
+        "severity": _text(
+            "error (schema), warning (data quality) or info (a finding that doubts no reading).",
+            isin=SEVERITIES,
+        ),
         "n_readings": _col("Int64", "Readings (rows) checked [-].", _COUNT),
         "n_flagged": _col("Int64", "Readings (rows) flagged [-].", _COUNT),
         "share_flagged": _col(

@@ -80,7 +80,13 @@ def _truth(readings: pd.DataFrame, key: dict, check: str) -> set[int]:
     return out
 
 
-@pytest.mark.parametrize("check", [c for c in CHECKS if c not in SYSTEM_LEVEL])
+#: checks the sample does not inject yet
+NOT_IN_SAMPLE = ("clipping", "inverted_sign", "energy_mismatch", "counter_reset")
+
+
+@pytest.mark.parametrize(
+    "check", [c for c in CHECKS if c not in SYSTEM_LEVEL and c not in NOT_IN_SAMPLE]
+)
 def test_each_injected_fault_found_with_precision_and_recall(validated, check):
     _, key, _, readings, flags = validated
     truth = _truth(readings, key, check)

@@ -123,5 +123,5 @@ def test_flags_severity_and_order_checked():
         schema=_schema.FLAGS,
     )
     found = {(f.column, f.check): f.rows for f in validate_frame("flags", arrow_to_pandas(table))}
-    assert found[("severity", "isin(['error', 'warning'])")] == (1,)
+    assert found[("severity", "isin(['error', 'warning', 'info'])")] == (1,)
     assert found[("start, end", "start_le_end")] == (1,)

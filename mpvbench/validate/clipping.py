@@ -1,0 +1,181 @@
+"""Inverter clipping: a plateau at the inverter's limit while the clear-sky potential exceeds it.
+
+Two modules of 400+ Wp on a 600 or 800 W microinverter clip on every clear hour around noon.
+A clipped plateau is the truth of what the plug delivered, so the ``clipping`` flag is
+information only (severity ``info``): the readings stay measured, and :func:`stuck
+<mpvbench.validate.checks.stuck>` does not fire on a plateau that an inverter limit explains,
+even when a whole-watt meter (Tasmota) or a hard limit records it as one repeated value.
+
+Why not :mod:`pvanalytics.features.clipping`: its three detectors were read and tried, and none
+fits smart-plug logs of small systems.
+
+- ``levels`` takes the most populated levels of a histogram over the whole series; in a plug's
+  log that is the night's zero (half the readings), so it labels nights as clipped.
+- ``threshold`` builds a daily power curve per minute of the day, which needs a regular
+  frequency (``pandas.infer_freq``): it raises on the jittered stamps of polled plugs and
+  event-driven loggers, and a curve over months mixes seasons.
+- ``geometric`` flags any low-slope stretch, so a meter frozen at 48 W is "clipped" as well:
+  it cannot tell clipping from a stuck value, which is the distinction needed here.
+
+The rule used instead, with pvlib's clear-sky chain of :mod:`mpvbench.profiles._potential`:
+
+1. **Levels**: the inverter rating ``ac_power_w`` (where known) and the observed plateau
+   level, the :data:`~mpvbench.validate.checks.CLIPPING_LEVEL_PERCENTILE` percentile of
+   daylight power (spikes left out); both when they differ (metadata copied from another
+   system names the wrong inverter).
+2. **Candidates** (:func:`plateau_candidates`): daylight readings within
+   :data:`~mpvbench.validate.checks.CLIPPING_TOLERANCE_SHARE` of a level (at least
+   :data:`~mpvbench.validate.checks.CLIPPING_TOLERANCE_W`) while the system's *unclipped*
+   clear-sky potential reaches :data:`~mpvbench.validate.checks.CLIPPING_MIN_POTENTIAL_SHARE`
+   of it, and, where same-site systems logged at the time, while one of them produced. These
+   are the readings a limit can explain; the stuck check spares them.
+3. **Clipping** (:func:`clipping`): runs of candidates that last
+   :data:`~mpvbench.validate.checks.CLIPPING_MIN_DURATION_S`, over which the potential varies
+   by :data:`~mpvbench.validate.checks.CLIPPING_MIN_SWING_SHARE` of the level or more (flat
+   power under a curved potential: the shape of a limit, which a smooth noon peak does not
+   have), less any run the stuck check found frozen beyond what a limit explains.
+
+What no rule can tell from the readings alone: a meter frozen exactly at the rating during
+clear-sky hours of an overcast day, at a site without other systems and without an energy
+counter. The same-site condition catches it where a neighbour logs; the counter witness
+(``energy_mismatch``) where the plug has a counter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from mpvbench.validate.checks import (
+    SystemInfo,
+    Thresholds,
+    _epoch_s,
+    _runs,
+    _series,
+    typical_step_s,
+)
+
+__all__ = ["clipping_levels", "plateau_candidates", "clipping"]
+
+
+def _band(level: float, th: Thresholds) -> float:
+    return max(th.clipping_tolerance_share * level, th.clipping_tolerance_w)
+
+
+def clipping_levels(
+    readings: pd.DataFrame,
+    system: SystemInfo,
+    th: Thresholds,
+    *,
+    daylight: np.ndarray,
+    exclude: np.ndarray | None = None,
+) -> list[float]:
+    """The power levels [W] a plateau may sit at: the rating, and the observed plateau level.
+
+    The observed level is the :data:`~mpvbench.validate.checks.CLIPPING_LEVEL_PERCENTILE`
+    percentile of the daylight power (``exclude``: spikes); it is left out when it lies within
+    the tolerance band of the rating.
+    """
+    p = readings["p_w"].to_numpy(dtype=float)
+    levels: list[float] = []
+    if system.ac_power_w:
+        levels.append(float(system.ac_power_w))
+    use = np.asarray(daylight, dtype=bool) & np.isfinite(p) & (p > 0)
+    if exclude is not None:
+        use &= ~np.asarray(exclude, dtype=bool)
+    if use.sum() >= 10:
+        observed = float(np.percentile(p[use], th.clipping_level_percentile))
+        if observed > 0 and all(abs(observed - lv) > _band(lv, th) for lv in levels):
+            levels.append(observed)
+    return levels
+
+
+def plateau_candidates(
+    readings: pd.DataFrame,
+    levels: list[float],
+    potential_w: np.ndarray | None,
+    th: Thresholds,
+    *,
+    daylight: np.ndarray,
+    site_producing: np.ndarray | None = None,
+    site_known: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Readings an inverter limit can explain, and the level each sits at.
+
+    Parameters
+    ----------
+    levels : list of float
+        :func:`clipping_levels` [W].
+    potential_w : numpy.ndarray or None
+        The system's unclipped clear-sky AC potential at each reading [W]; None: no candidate
+        (without a potential, a limit cannot be told from a frozen meter).
+    daylight : numpy.ndarray of bool
+    site_producing, site_known : numpy.ndarray of bool, optional
+        Per reading: a same-site system produced; a same-site system logged at all.
+
+    Returns
+    -------
+    (candidate, level) : numpy.ndarray of bool, numpy.ndarray of float
+        ``level`` is NaN where ``candidate`` is False.
+    """
+    p = readings["p_w"].to_numpy(dtype=float)
+    n = len(p)
+    candidate = np.zeros(n, dtype=bool)
+    level_of = np.full(n, np.nan)
+    if potential_w is None or not levels or n == 0:
+        return candidate, level_of
+    pot = np.nan_to_num(np.asarray(potential_w, dtype=float))
+    ok = np.asarray(daylight, dtype=bool).copy()
+    if site_producing is not None and site_known is not None:
+        ok &= ~(np.asarray(site_known, dtype=bool) & ~np.asarray(site_producing, dtype=bool))
+    for level in levels:
+        on = ok & (np.abs(p - level) <= _band(level, th))
+        on &= pot >= th.clipping_min_potential_share * level
+        new = on & ~candidate
+        candidate |= new
+        level_of[new] = level
+    return candidate, level_of
+
+
+def clipping(
+    readings: pd.DataFrame,
+    candidate: np.ndarray,
+    level_of: np.ndarray,
+    potential_w: np.ndarray | None,
+    th: Thresholds,
+    *,
+    stuck: np.ndarray | None = None,
+) -> pd.Series:
+    """Plateaus at an inverter limit (information only: the readings stay measured).
+
+    A run of consecutive candidates (:func:`plateau_candidates`) at one level is clipping when
+    it lasts :data:`~mpvbench.validate.checks.CLIPPING_MIN_DURATION_S` (from its first stamp to
+    one typical step after its last) and the potential over it varies by
+    :data:`~mpvbench.validate.checks.CLIPPING_MIN_SWING_SHARE` of the level or more. Readings
+    the stuck check found frozen (``stuck``) are left out.
+    """
+    n = len(readings)
+    out = np.zeros(n, dtype=bool)
+    if potential_w is None or not np.any(candidate):
+        return _series(out, readings)
+    t = _epoch_s(readings["ts"])
+    step = typical_step_s(t)
+    step = step if np.isfinite(step) else 0.0
+    pot = np.nan_to_num(np.asarray(potential_w, dtype=float))
+    for a, b in zip(*_runs(candidate)):
+        # a run may hold two levels (rating and observed): split it where the level changes
+        lv = level_of[a:b]
+        cuts = np.flatnonzero(lv[1:] != lv[:-1]) + 1
+        for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, b - a]):
+            i, j = a + int(lo), a + int(hi)
+            level = float(level_of[i])
+            duration = t[j - 1] - t[i] + step
+            swing = float(pot[i:j].max() - pot[i:j].min())
+            if (
+                duration >= th.clipping_min_duration_s
+                and swing >= th.clipping_min_swing_share * level
+            ):
+                out[i:j] = True
+    if stuck is not None:
+        out &= ~np.asarray(stuck, dtype=bool)
+    return _series(out, readings)
