@@ -22,7 +22,7 @@ from mpvbench.sample._lines import Fault, LineFile
 from mpvbench.sample._physics import STEP_S
 
 if TYPE_CHECKING:
-    from mpvbench.sample._generate import _Ctx
+    from mpvbench.sample._context import _Ctx
 
 #: power the meter reports in a spike [x inverter rating]
 SPIKE_FACTOR = 1.9
