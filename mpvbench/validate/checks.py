@@ -177,14 +177,24 @@ CLIPPING_TOLERANCE_SHARE = 0.01
 CLIPPING_TOLERANCE_W = 3.0
 #: a plateau lasts at least this long to be flagged as clipping [s]
 CLIPPING_MIN_DURATION_S = 900.0
+#: readings off the plateau for at most this long (meter noise, a passing cloud's edge) do not
+#: break it [s]
+CLIPPING_MAX_BREAK_S = 60.0
 #: the system's unclipped clear-sky potential reaches this share of the level on the plateau
 #: (the potential comes from metadata and misses the system's own losses) [-]
 CLIPPING_MIN_POTENTIAL_SHARE = 0.9
-#: over a flagged plateau the potential varies by at least this share of the level (a flat
-#: power under a curved potential; a smooth noon peak is no plateau) [-]
+#: over a plateau at an observed level (not the rating) the potential varies by at least this
+#: share of the level (a flat power under a curved potential; a smooth noon peak is no
+#: plateau) [-]
 CLIPPING_MIN_SWING_SHARE = 0.05
 #: percentile of daylight power taken as the observed plateau level [%]
 CLIPPING_LEVEL_PERCENTILE = 99.5
+#: metadata that understates the modules (copied from another system) would hide every
+#: plateau: where this percentile of measured power over potential (unclipped readings, the
+#: sun up) ... [%]
+CLIPPING_RESCALE_PERCENTILE = 95.0
+#: ... exceeds this ratio, the potential is scaled up by it [-]
+CLIPPING_RESCALE_MIN_RATIO = 1.2
 #: inverted_sign: daylight power below minus this is negative (standby is within it) [W]
 INVERTED_MIN_P_W = 5.0
 #: a day is inverted when its negative daylight energy is at least this many times its
@@ -267,9 +277,12 @@ class Thresholds:
     clipping_tolerance_share: float = CLIPPING_TOLERANCE_SHARE
     clipping_tolerance_w: float = CLIPPING_TOLERANCE_W
     clipping_min_duration_s: float = CLIPPING_MIN_DURATION_S
+    clipping_max_break_s: float = CLIPPING_MAX_BREAK_S
     clipping_min_potential_share: float = CLIPPING_MIN_POTENTIAL_SHARE
     clipping_min_swing_share: float = CLIPPING_MIN_SWING_SHARE
     clipping_level_percentile: float = CLIPPING_LEVEL_PERCENTILE
+    clipping_rescale_percentile: float = CLIPPING_RESCALE_PERCENTILE
+    clipping_rescale_min_ratio: float = CLIPPING_RESCALE_MIN_RATIO
     inverted_min_p_w: float = INVERTED_MIN_P_W
     inverted_min_ratio: float = INVERTED_MIN_RATIO
     inverted_min_wh: float = INVERTED_MIN_WH
@@ -588,6 +601,16 @@ def _solar_day(t_s: np.ndarray, system: SystemInfo) -> np.ndarray:
     """Day number of each stamp [s] on the local solar clock (days break at solar midnight)."""
     lon = float(system.longitude_deg) if system.longitude_deg is not None else 0.0
     return np.floor((t_s + lon / 15.0 * 3600.0) / 86400.0).astype(np.int64)
+
+
+def _local_day(t_s: np.ndarray, system: SystemInfo) -> np.ndarray:
+    """Day number of each stamp [s] on the system's local calendar (its ``timezone``, DST
+    included), else on the solar clock."""
+    if not system.timezone or len(t_s) == 0:
+        return _solar_day(t_s, system)
+    ts = pd.DatetimeIndex(pd.to_datetime(np.asarray(t_s) * 1e9, utc=True))
+    offset = (ts.tz_convert(system.timezone).tz_localize(None) - ts.tz_localize(None)).asi8 / 1e9
+    return np.floor((np.asarray(t_s) + offset) / 86400.0).astype(np.int64)
 
 
 def _weights_s(t_s: np.ndarray, span_max_s: float) -> np.ndarray:

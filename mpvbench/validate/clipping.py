@@ -23,17 +23,21 @@ The rule used instead, with pvlib's clear-sky chain of :mod:`mpvbench.profiles._
    level, the :data:`~mpvbench.validate.checks.CLIPPING_LEVEL_PERCENTILE` percentile of
    daylight power (spikes left out); both when they differ (metadata copied from another
    system names the wrong inverter).
-2. **Candidates** (:func:`plateau_candidates`): daylight readings within
+2. **Potential** (:func:`rescaled_potential`): scaled up where the unclipped readings show the
+   metadata understates the modules (a module rating copied from another system would hide
+   every plateau).
+3. **Candidates** (:func:`plateau_candidates`): daylight readings within
    :data:`~mpvbench.validate.checks.CLIPPING_TOLERANCE_SHARE` of a level (at least
    :data:`~mpvbench.validate.checks.CLIPPING_TOLERANCE_W`) while the system's *unclipped*
    clear-sky potential reaches :data:`~mpvbench.validate.checks.CLIPPING_MIN_POTENTIAL_SHARE`
    of it, and, where same-site systems logged at the time, while one of them produced. These
    are the readings a limit can explain; the stuck check spares them.
-3. **Clipping** (:func:`clipping`): runs of candidates that last
-   :data:`~mpvbench.validate.checks.CLIPPING_MIN_DURATION_S`, over which the potential varies
-   by :data:`~mpvbench.validate.checks.CLIPPING_MIN_SWING_SHARE` of the level or more (flat
-   power under a curved potential: the shape of a limit, which a smooth noon peak does not
-   have), less any run the stuck check found frozen beyond what a limit explains.
+4. **Clipping** (:func:`clipping`): runs of candidates (joined across breaks of a minute:
+   meter noise) that last :data:`~mpvbench.validate.checks.CLIPPING_MIN_DURATION_S`; at an
+   observed level other than the rating, the potential must also vary over the run by
+   :data:`~mpvbench.validate.checks.CLIPPING_MIN_SWING_SHARE` of the level or more (flat power
+   under a curved potential: the shape of a limit, which a smooth noon peak does not have);
+   less any run the stuck check found frozen beyond what a limit explains.
 
 What no rule can tell from the readings alone: a meter frozen exactly at the rating during
 clear-sky hours of an overcast day, at a site without other systems and without an energy
@@ -55,7 +59,7 @@ from mpvbench.validate.checks import (
     typical_step_s,
 )
 
-__all__ = ["clipping_levels", "plateau_candidates", "clipping"]
+__all__ = ["clipping_levels", "rescaled_potential", "plateau_candidates", "clipping"]
 
 
 def _band(level: float, th: Thresholds) -> float:
@@ -88,6 +92,39 @@ def clipping_levels(
         if observed > 0 and all(abs(observed - lv) > _band(lv, th) for lv in levels):
             levels.append(observed)
     return levels
+
+
+def rescaled_potential(
+    readings: pd.DataFrame,
+    potential_w: np.ndarray | None,
+    levels: list[float],
+    th: Thresholds,
+    *,
+    daylight: np.ndarray,
+) -> tuple[np.ndarray | None, float]:
+    """The potential, scaled up where the readings show that the metadata understates it.
+
+    Over the daylight readings below every level (unclipped) whose potential is at least a
+    fifth of the lowest level, the
+    :data:`~mpvbench.validate.checks.CLIPPING_RESCALE_PERCENTILE` percentile of power over
+    potential is the array's real scale against the metadata's; above
+    :data:`~mpvbench.validate.checks.CLIPPING_RESCALE_MIN_RATIO` (clear evidence: losses keep
+    a right metadata's ratio below 1, cloud enhancement lifts single readings) the potential
+    is multiplied by it. Never scaled down. Returns (potential, factor).
+    """
+    if potential_w is None or not levels:
+        return potential_w, 1.0
+    p = readings["p_w"].to_numpy(dtype=float)
+    pot = np.nan_to_num(np.asarray(potential_w, dtype=float))
+    low = min(levels)
+    use = np.asarray(daylight, bool) & (pot >= 0.2 * low) & np.isfinite(p) & (p > 0)
+    use &= p < (1.0 - th.clipping_tolerance_share) * low - th.clipping_tolerance_w
+    if use.sum() < 30:
+        return potential_w, 1.0
+    ratio = float(np.percentile(p[use] / pot[use], th.clipping_rescale_percentile))
+    if ratio > th.clipping_rescale_min_ratio:
+        return pot * ratio, ratio
+    return potential_w, 1.0
 
 
 def plateau_candidates(
@@ -144,15 +181,18 @@ def clipping(
     potential_w: np.ndarray | None,
     th: Thresholds,
     *,
+    rating_w: float | None = None,
     stuck: np.ndarray | None = None,
 ) -> pd.Series:
     """Plateaus at an inverter limit (information only: the readings stay measured).
 
-    A run of consecutive candidates (:func:`plateau_candidates`) at one level is clipping when
-    it lasts :data:`~mpvbench.validate.checks.CLIPPING_MIN_DURATION_S` (from its first stamp to
-    one typical step after its last) and the potential over it varies by
-    :data:`~mpvbench.validate.checks.CLIPPING_MIN_SWING_SHARE` of the level or more. Readings
-    the stuck check found frozen (``stuck``) are left out.
+    Runs of consecutive candidates (:func:`plateau_candidates`) at one level, joined across
+    breaks of at most :data:`~mpvbench.validate.checks.CLIPPING_MAX_BREAK_S` (meter noise),
+    are clipping when they last :data:`~mpvbench.validate.checks.CLIPPING_MIN_DURATION_S`
+    (from the first stamp to one typical step after the last). A plateau at an observed level
+    other than the rating ``rating_w`` must also see the potential vary by
+    :data:`~mpvbench.validate.checks.CLIPPING_MIN_SWING_SHARE` of the level (a smooth peak is
+    no plateau). Readings the stuck check found frozen (``stuck``) are left out.
     """
     n = len(readings)
     out = np.zeros(n, dtype=bool)
@@ -162,20 +202,30 @@ def clipping(
     step = typical_step_s(t)
     step = step if np.isfinite(step) else 0.0
     pot = np.nan_to_num(np.asarray(potential_w, dtype=float))
+    runs = []  # (first, end, level) of the candidate runs, a level change splits a run
     for a, b in zip(*_runs(candidate)):
-        # a run may hold two levels (rating and observed): split it where the level changes
         lv = level_of[a:b]
         cuts = np.flatnonzero(lv[1:] != lv[:-1]) + 1
         for lo, hi in zip(np.r_[0, cuts], np.r_[cuts, b - a]):
-            i, j = a + int(lo), a + int(hi)
-            level = float(level_of[i])
-            duration = t[j - 1] - t[i] + step
-            swing = float(pot[i:j].max() - pot[i:j].min())
-            if (
-                duration >= th.clipping_min_duration_s
-                and swing >= th.clipping_min_swing_share * level
-            ):
-                out[i:j] = True
+            runs.append([a + int(lo), a + int(hi), float(level_of[a + int(lo)])])
+    joined: list[list] = []
+    for run in runs:
+        if (
+            joined
+            and joined[-1][2] == run[2]
+            and t[run[0]] - t[joined[-1][1] - 1] <= th.clipping_max_break_s + step
+        ):
+            joined[-1][1] = run[1]
+        else:
+            joined.append(run)
+    for i, j, level in joined:
+        duration = t[j - 1] - t[i] + step
+        if duration < th.clipping_min_duration_s:
+            continue
+        at_rating = rating_w is not None and level == float(rating_w)
+        swing = float(pot[i:j].max() - pot[i:j].min())
+        if at_rating or swing >= th.clipping_min_swing_share * level:
+            out[i:j] = True
     if stuck is not None:
         out &= ~np.asarray(stuck, dtype=bool)
     return _series(out, readings)

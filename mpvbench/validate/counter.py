@@ -15,7 +15,7 @@ never change them (:mod:`mpvbench.validate.checks`).
   every reboot, ``Switch.ResetCounters``, Tasmota ``EnergyReset``; or a rollover of a counter
   with a fixed number of digits). Such a step is recognised, never read as negative energy:
   its energy is taken from the power, and the check is information only.
-- :func:`energy_mismatch`: per solar day, the power's energy against the counter's over the
+- :func:`energy_mismatch`: per local day (the system's time zone), the power's energy against the counter's over the
   same steps; a difference of more than
   :data:`~mpvbench.validate.checks.ENERGY_MISMATCH_MAX_SHARE` of the larger (and
   :data:`~mpvbench.validate.checks.ENERGY_MISMATCH_MIN_WH`) flags the day's readings.
@@ -32,8 +32,8 @@ from mpvbench.validate.checks import (
     SystemInfo,
     Thresholds,
     _epoch_s,
+    _local_day,
     _series,
-    _solar_day,
     typical_step_s,
 )
 
@@ -125,7 +125,8 @@ def energy_mismatch(
     *,
     exclude: np.ndarray | None = None,
 ) -> tuple[pd.Series, list[dict]]:
-    """Solar days on which the power's energy and the counter's disagree.
+    """Local days (the system's time zone; solar days without one) on which the power's energy
+    and the counter's disagree.
 
     Only the compared steps count (:attr:`CounterSteps.compared`), less those touching an
     ``exclude``-d reading (a meter wired the other way: ``inverted_sign``). A day is flagged
@@ -135,7 +136,7 @@ def energy_mismatch(
     Returns
     -------
     (mask, days)
-        ``days``: one dict per flagged day (``day`` as the solar date, ``power_wh``,
+        ``days``: one dict per flagged day (``day`` as the local date, ``power_wh``,
         ``counter_wh``).
     """
     n = len(readings)
@@ -147,7 +148,7 @@ def energy_mismatch(
     if not use.any():
         return _series(out, readings), []
     t = _epoch_s(readings["ts"])
-    day = _solar_day(t, system)
+    day = _local_day(t, system)
     first = steps.first[use]
     d_pair = day[first]
     days, inv = np.unique(d_pair, return_inverse=True)
@@ -175,14 +176,20 @@ def energy_mismatch(
     return _series(out, readings), found
 
 
-def energy_totals(steps: CounterSteps, *, valid: np.ndarray | None = None) -> dict:
+def energy_totals(
+    steps: CounterSteps, *, valid: np.ndarray | None = None, exclude: np.ndarray | None = None
+) -> dict:
     """Energy from power and from the counter over the compared steps [Wh].
 
-    Returns ``power_wh`` and ``counter_wh`` over the same steps (None without a counter),
+    Returns ``power_wh`` and ``counter_wh`` over the same steps (None without a counter; the
+    steps touching an ``exclude``-d reading, a meter wired the other way, are left out),
     ``power_all_wh`` over every covered step, ``valid_power_wh`` over covered steps whose
     readings are both ``valid`` (not discarded by a flag), and ``resets``.
     """
-    use = steps.compared
+    use = steps.compared.copy()
+    if exclude is not None and len(use):
+        ex = np.asarray(exclude, dtype=bool)
+        use &= ~ex[:-1] & ~ex[1:]
     out = {
         "power_all_wh": float(steps.power_wh[steps.covered].sum()) if len(use) else 0.0,
         "power_wh": None,

@@ -57,6 +57,8 @@ N_PERIODS_REPORTED = 20
 #: a system whose energy from power and from its counter differ by more than this share gets a
 #: warning in its summary line [-]
 SUMMARY_MAX_MISMATCH_SHARE = 0.05
+#: a system that lost more than this share of its rows at ingest gets a warning [-]
+SUMMARY_MAX_REJECTED_SHARE = 0.01
 #: a system whose valid readings hold less energy than this has "no measured energy" [Wh]
 SUMMARY_MIN_ENERGY_WH = 1.0
 #: appended to the detail of a metadata finding
@@ -348,6 +350,11 @@ def _summary(sid: str, n: int, notes: dict, details: dict, rejected: dict) -> di
             f"(more than {SUMMARY_MAX_MISMATCH_SHARE:.0%}): see energy_mismatch"
         )
     total = n + q + d
+    if total and q / total > SUMMARY_MAX_REJECTED_SHARE:
+        warnings.append(
+            f"{q / total:.1%} of its rows were rejected at ingest ({q:,} in the quarantine "
+            "table, with their reasons)"
+        )
     return {
         "readings": n,
         "quarantined": q,
@@ -522,6 +529,12 @@ def validate_system(
     # clipping first: the stuck check spares a plateau that an inverter limit explains
     potential = _potential_w(t_mid, system, sun) if system.located else None
     levels = CL.clipping_levels(readings, system, th, daylight=lit, exclude=masks["spike"])
+    potential, factor = CL.rescaled_potential(readings, potential, levels, th, daylight=lit)
+    if factor != 1.0:
+        notes["clipping_potential"] = (
+            f"the readings exceed the clear-sky potential of the metadata by {factor:.2f}x: "
+            "the clipping check scales it up (the module power in the metadata is too low)"
+        )
     candidate, level_of = CL.plateau_candidates(
         readings, levels, potential, th, daylight=lit,
         site_producing=site_producing, site_known=site_known,
@@ -532,8 +545,9 @@ def validate_system(
         f"{th.stuck_min_duration_s / 60:g} min, not explained by an inverter limit"
     )
     masks["clipping"] = CL.clipping(
-        readings, candidate, level_of, potential, th, stuck=masks["stuck"]
-    ).to_numpy()
+        readings, candidate, level_of, potential, th, rating_w=system.ac_power_w,
+        stuck=masks["stuck"],
+    ).to_numpy()  # fmt: skip
     del candidate
     if potential is None:
         notes["clipping"] = (
@@ -595,7 +609,7 @@ def validate_system(
     for check in INVALIDATING:
         if check in masks:
             doubted |= masks[check]
-    totals = CT.energy_totals(steps, valid=~doubted)
+    totals = CT.energy_totals(steps, valid=~doubted, exclude=inverted)
     totals["doubted_share"] = float(doubted.mean()) if n else 0.0
     totals["doubted_by"] = {
         c: int(masks[c].sum()) for c in INVALIDATING if c in masks and masks[c].any()

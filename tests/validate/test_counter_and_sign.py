@@ -52,9 +52,9 @@ def _integral_wh(p: np.ndarray) -> np.ndarray:
 
 
 def _local_day(frame: pd.DataFrame, d: int) -> np.ndarray:
-    """Readings of the d-th solar day (days break at solar midnight, 8.4 deg E: 23:26 UTC)."""
-    t = frame["ts"] + pd.Timedelta(hours=8.4 / 15.0)
-    return (t.dt.normalize() == (START + pd.Timedelta(days=d))).to_numpy()
+    """Readings of the d-th local day in Europe/Berlin (the system's zone; 22:00 UTC in April)."""
+    local = frame["ts"].dt.tz_convert("Europe/Berlin").dt.tz_localize(None).dt.normalize()
+    return (local == (START.tz_localize(None) + pd.Timedelta(days=d))).to_numpy()
 
 
 def test_power_and_counter_agree_on_good_days():
