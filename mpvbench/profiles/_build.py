@@ -23,7 +23,7 @@ from mpvbench.profiles._fill import (
     constrain_to_counter,
     fill_gaps,
 )
-from mpvbench.profiles._potential import PotentialSystem, potential_ac_w
+from mpvbench.profiles._potential import PotentialSystem, potentials_ac_w
 from mpvbench.profiles._resample import (
     COUNTER_MAX_W,
     SPACING_DAYS,
@@ -336,6 +336,7 @@ class _Prepared:
     notes: list[str]
     latitude_deg: float | None = None
     longitude_deg: float | None = None
+    potential_unclipped_w: np.ndarray | None = None
 
 
 def _distance_km(a: _Prepared, b: _Prepared) -> float:
@@ -357,7 +358,12 @@ def _on_intervals(other: _Prepared, starts_ns: np.ndarray, res_s: float) -> Sibl
     oiv = other.intervals
     full = oiv.covered_s >= res_s - 1e-6
     p_other = pd.Series(np.where(full, oiv.e_wh / (res_s / 3600.0), np.nan), index=oiv.starts_ns)
-    pot_other = pd.Series(other.potential_w, index=oiv.starts_ns)
+    unclipped = (
+        other.potential_unclipped_w
+        if other.potential_unclipped_w is not None
+        else other.potential_w
+    )
+    pot_other = pd.Series(unclipped, index=oiv.starts_ns)
     return Sibling(
         oiv.system_id,
         p_other.reindex(starts_ns).to_numpy(),
@@ -406,7 +412,7 @@ def fill_systems(
         row = rows.get(iv.system_id, {})
         ps = PotentialSystem.from_row(row) if fill == "pvlib" else None
         sys_notes: list[str] = []
-        pot = None
+        pot = pot_u = None
         if fill == "pvlib":
             if ps is None:
                 sys_notes.append("no coordinates: no clear-sky potential, only short gaps filled")
@@ -417,10 +423,10 @@ def fill_systems(
                     ps.pdc0_w, ps.ac_power_w, int(iv.starts_ns[0]), len(iv.starts_ns),
                 )  # fmt: skip
                 if key not in cache:
-                    cache[key] = potential_ac_w(
+                    cache[key] = potentials_ac_w(
                         ps, pd.DatetimeIndex(iv.starts_ns, tz="UTC"), resolution_s
                     )
-                pot = cache[key]
+                pot, pot_u = cache[key]
         ac = ps.ac_power_w if ps is not None else _counter_max_w(row) / COUNTER_RATING_FACTOR
         site = row.get("site")
         site = None if site is None or (isinstance(site, float) and np.isnan(site)) else str(site)
@@ -432,6 +438,7 @@ def fill_systems(
             sys_notes,
             ps.latitude_deg if ps is not None else None,
             ps.longitude_deg if ps is not None else None,
+            pot_u,
         )
         for note in sys_notes:
             notes.append(f"{iv.system_id}: {note}")
@@ -466,6 +473,7 @@ def fill_systems(
             siblings=siblings,
             neighbours=neighbours,
             fill=fill == "pvlib",
+            potential_unclipped_w=prep.potential_unclipped_w,
         )
         if fill == "pvlib" and iv.counter_gaps is not None:
             constrain_to_counter(

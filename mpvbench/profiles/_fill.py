@@ -85,6 +85,13 @@ SELF_DECAY_DAYS = 0.7
 K_MAX = 1.6
 #: share of an interval that its own readings must cover to complete it from its own mean [-]
 OWN_MEAN_MIN_COVERAGE = 0.5
+#: a counter that rose across a gap by more than this times the clear-sky energy there ... [-]
+COUNTER_MAX_POTENTIAL_FACTOR = 2.0
+#: ... plus this does not count the system's generation: the gap is filled without it [Wh]
+COUNTER_SLACK_WH = 2.0
+#: intervals at or above this share of a system's rating are left out of a calibration
+#: against another system: the inverter limit, not the sky, set their power [-]
+CALIBRATION_MAX_RATING_SHARE = 0.97
 
 MEASURED, INTERPOLATED, MODELLED, MISSING = "measured", "interpolated", "modelled", "missing"
 
@@ -275,6 +282,7 @@ def fill_gaps(
     siblings: list[Sibling] | None = None,
     neighbours: list[Sibling] | None = None,
     fill: bool = True,
+    potential_unclipped_w: np.ndarray | None = None,
 ) -> FillResult:
     """Fill the gaps of one system (module docstring).
 
@@ -298,6 +306,11 @@ def fill_gaps(
         Systems at other sites within ``NEIGHBOUR_MAX_KM`` on the same intervals.
     fill : bool
         False: no filling at all (every interval not fully measured is missing).
+    potential_unclipped_w : array, optional
+        The clear-sky potential without the inverter limit [W]: the clear-sky index that
+        passes between systems is taken against it (a clipped potential would compress the
+        index of a system that clips, and the fill of one that does not); default
+        ``potential_w``. Siblings' ``potential_w`` are unclipped likewise.
     """
     n = len(e_meas_wh)
     starts = pd.DatetimeIndex(starts).tz_convert("UTC")
@@ -318,8 +331,11 @@ def fill_gaps(
     need = ~full & ~excluded
     if fill and need.any():
         pot = np.zeros(n) if potential_w is None else np.asarray(potential_w, dtype=float)
+        pot_u = pot if potential_unclipped_w is None else np.asarray(potential_unclipped_w, float)
         have_pot = potential_w is not None
         stable = pot >= K_POTENTIAL_MIN * ac_power_w
+        # calibrations against other systems leave out what the inverter limit shaped
+        cal_ok = stable & ~(np.nan_to_num(p_full) >= CALIBRATION_MAX_RATING_SHARE * ac_power_w)
         with np.errstate(invalid="ignore", divide="ignore"):
             k_self = np.clip(np.where(stable, p_full / pot, np.nan), 0.0, K_MAX)
         # 1. nights
@@ -361,11 +377,12 @@ def fill_gaps(
             # 3. same-site systems
             if siblings and todo.any():
                 _fill_from_siblings(
-                    todo, fp, source, sib_used, p_full, pot, stable, hour, day, siblings, per_day
-                )
+                    todo, fp, source, sib_used, p_full, pot_u, cal_ok, hour, day, siblings,
+                    per_day,
+                )  # fmt: skip
                 # twilight intervals of a day filled from a sibling (whose index is unstable
                 # there) take that day's mean index of the sibling fill
-                _fill_twilight(long_need & np.isnan(fp), fp, source, sib_used, pot, day)
+                _fill_twilight(long_need & np.isnan(fp), fp, source, sib_used, pot_u, day)
             # 4. neighbours, 5. the system's own measurements
             todo = long_need & np.isnan(fp)
             nb_ks = [s.k() for s in neighbours] if neighbours else []
@@ -381,7 +398,7 @@ def fill_gaps(
                 if neighbours:
                     _fill_from_neighbours(
                         idx, fp, source, sib_used, p_full, pot, stable, hour, day,
-                        neighbours, nb_ks, per_day,
+                        neighbours, nb_ks, per_day, pot_u, cal_ok,
                     )  # fmt: skip
                     idx = idx[np.isnan(fp[idx])]
                     if len(idx) == 0:
@@ -440,10 +457,13 @@ def constrain_to_counter(
     A gap between two valid readings that both carry the counter holds exactly the counter's
     increase ``de`` (:func:`mpvbench.profiles._resample.counter_pairs`). The uncovered time of
     the intervals inside ``[t0, t1)`` gets ``de`` shaped by the fill's power there (which follows
-    the clear-sky potential and the index of the system or a sibling), by the clear-sky potential
-    where the fill has no energy, and evenly where neither has (a gap at night). An interval that
-    had no fill (``missing``) becomes ``modelled``. ``result`` is changed in place; its
-    ``counter`` marks the intervals so filled.
+    the clear-sky potential and the index of the system or a sibling), or by the clear-sky
+    potential where the fill has no energy (without a potential: evenly). A gap at night (no
+    shape) stays as it is, and so does one whose counter rose by more than
+    :data:`COUNTER_MAX_POTENTIAL_FACTOR` times the clear-sky energy (plus
+    :data:`COUNTER_SLACK_WH`): that counter does not count this generation. An interval that had
+    no fill (``missing``) becomes ``modelled``. ``result`` is changed in place; its ``counter``
+    marks the intervals so filled.
 
     Parameters
     ----------
@@ -486,10 +506,21 @@ def constrain_to_counter(
         j, overlap = j[keep], overlap[keep]
         if len(j) == 0 or excluded[j].any():
             continue
-        for shape in (np.nan_to_num(fill_p[j]), pot[j], np.ones(len(j))):
+        if potential_w is not None:
+            # more than the clear sky could give is no generation counter (an import counter
+            # of a meter wired the other way, a counter that restarted and regrew)
+            pot_wh = float((pot[j] * overlap).sum()) / 3600.0
+            if de > COUNTER_MAX_POTENTIAL_FACTOR * pot_wh + COUNTER_SLACK_WH:
+                continue
+            shapes = (np.nan_to_num(fill_p[j]), pot[j])
+        else:
+            shapes = (np.nan_to_num(fill_p[j]), np.ones(len(j)))
+        for shape in shapes:
             w = np.clip(shape, 0.0, None) * overlap
             if w.sum() > 0:
                 break
+        if w.sum() <= 0:
+            continue  # a gap at night: nothing to shape, nothing to scale
         e_gap = de * w / w.sum()
         rest = np.clip(uncovered[j] - overlap, 0.0, None)  # uncovered time outside this gap
         e_rest = np.where(np.isfinite(fill_p[j]), fill_p[j], 0.0) * rest / 3600.0
@@ -527,13 +558,16 @@ def _fill_twilight(
 def _rank_siblings(win, siblings, ks, p_full, pot, stable, hour, day) -> list[tuple]:
     """Siblings calibrated over the window ``win``, best first.
 
+    ``pot``: the unclipped potential; ``stable``: intervals to calibrate on (a stable index,
+    the system below its limit); a sibling's intervals at its own limit are left out too.
     Returns (error, id, sibling, k, ratio, day_error): ``error`` over the window's intervals,
     ``day_error`` over its daily energies (both sum |predicted - measured| / sum measured).
     """
     ranked = []
     for s, k in zip(siblings, ks):
         est = k[win] * pot[win]
-        use = np.isfinite(est) & np.isfinite(p_full[win]) & stable[win]
+        free = ~(np.nan_to_num(s.p_w[win]) >= CALIBRATION_MAX_RATING_SHARE * s.ac_power_w)
+        use = np.isfinite(est) & np.isfinite(p_full[win]) & stable[win] & free
         ratio = _hour_ratio(
             np.nan_to_num(p_full[win]), np.nan_to_num(est), hour[win], day[win], use
         )
@@ -615,6 +649,8 @@ def _fill_from_neighbours(
     neighbours: list[Sibling],
     ks: list[np.ndarray],
     per_day: int,
+    pot_u: np.ndarray | None = None,
+    cal_ok: np.ndarray | None = None,
 ) -> None:
     """Step 4 of the module docstring, in place, for the daylight intervals ``idx`` of one run.
 
@@ -623,10 +659,12 @@ def _fill_from_neighbours(
     (:func:`_self_day_error`, the same error measure).
     """
     a, b = int(idx[0]), int(idx[-1]) + 1
-    ranked, win = _ranked_around(a, b, neighbours, ks, p_full, pot, stable, hour, day, per_day)
+    pot_u = pot if pot_u is None else pot_u
+    cal_ok = stable if cal_ok is None else cal_ok
+    ranked, win = _ranked_around(a, b, neighbours, ks, p_full, pot_u, cal_ok, hour, day, per_day)
     if not ranked:
         return
     # over the same window as the neighbours' errors
     own_err = _self_day_error(p_full[win], pot[win], stable[win], day[win])
     better = [r for r in ranked if r[5] < own_err]
-    _fill_from_ranked(idx, better, fp, source, sib_used, pot, hour)
+    _fill_from_ranked(idx, better, fp, source, sib_used, pot_u, hour)

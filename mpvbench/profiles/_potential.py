@@ -43,6 +43,7 @@ __all__ = [
     "DEFAULT_AC_POWER_W",
     "PotentialSystem",
     "potential_ac_w",
+    "potentials_ac_w",
 ]
 
 log = logging.getLogger(__name__)
@@ -166,11 +167,19 @@ def potential_ac_w(
         Mean AC power over each interval [W], 0 at night, at most ``system.ac_power_w`` when
         ``clip``.
     """
+    clipped, unclipped = potentials_ac_w(system, starts, resolution_s)
+    return clipped if clip else unclipped
+
+
+def potentials_ac_w(
+    system: PotentialSystem, starts: pd.DatetimeIndex, resolution_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`potential_ac_w` clipped and unclipped, from one evaluation of the chain [W]."""
     starts = pd.DatetimeIndex(starts)
     if starts.tz is None:
         raise ValueError("interval starts must be tz-aware")
     if len(starts) == 0:
-        return np.zeros(0)
+        return np.zeros(0), np.zeros(0)
     offsets = (np.arange(SUBSTEPS) + 0.5) * resolution_s / SUBSTEPS
     times = pd.DatetimeIndex(
         (starts.asi8[:, None] + (offsets * 1e9).astype(np.int64)[None, :]).ravel(), tz="UTC"
@@ -210,11 +219,14 @@ def potential_ac_w(
     pdc = np.asarray(
         pvlib.pvsystem.pvwatts_dc(poa_eff, temp_cell, system.pdc0_w, GAMMA_PDC), dtype=float
     ) * (1.0 - SYSTEM_LOSS)
-    pac_w = system.ac_power_w if clip else max(system.ac_power_w, system.pdc0_w * 2.0)
-    pac = np.asarray(
-        pvlib.inverter.pvwatts(pdc, pac_w / ETA_INV_NOM, eta_inv_nom=ETA_INV_NOM),
-        dtype=float,
-    )
-    pac = np.clip(np.nan_to_num(pac), 0.0, pac_w)
-    pac[np.asarray(solpos["apparent_zenith"]) >= 90.0] = 0.0
-    return pac.reshape(len(starts), SUBSTEPS).mean(axis=1)
+    night = np.asarray(solpos["apparent_zenith"]) >= 90.0
+    out = []
+    for pac_w in (system.ac_power_w, max(system.ac_power_w, system.pdc0_w * 2.0)):
+        pac = np.asarray(
+            pvlib.inverter.pvwatts(pdc, pac_w / ETA_INV_NOM, eta_inv_nom=ETA_INV_NOM),
+            dtype=float,
+        )
+        pac = np.clip(np.nan_to_num(pac), 0.0, pac_w)
+        pac[night] = 0.0
+        out.append(pac.reshape(len(starts), SUBSTEPS).mean(axis=1))
+    return out[0], out[1]
