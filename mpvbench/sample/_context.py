@@ -38,6 +38,7 @@ class _Ctx:
     dst_utc: list[float]  # UTC epochs of DST changes in the period
     device_ids: list[str] = field(default_factory=list)
     qrng: np.random.Generator | None = None  # stream of the data-quality faults (_quality)
+    crng: np.random.Generator | None = None  # stream of the further cases (_cases)
 
     def take_day(self, *, prefer: tuple[str, ...] = ()) -> int:
         for d in self.fault_days:

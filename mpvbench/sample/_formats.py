@@ -82,6 +82,22 @@ SHELLY_GEN2 = (
     '{total}, "by_minute": [{b0}, {b1}, {b2}], "minute_ts": {minute_ts}}}, "temperature": '
     '{{"tC": {tc}, "tF": {tf}}}}}, "ts": {ts}}}'
 )
+#: Shelly Plus Plug S ``Switch.GetStatus`` as the device answers it (compact JSON): the Switch
+#: component's documented status (Shelly API docs, Gen2 Components: Switch): ``apower`` [W]
+#: (consumption positive), ``aenergy`` / ``ret_aenergy`` (``total`` [Wh], ``by_minute`` [mWh]
+#: of the last three complete minutes, ``minute_ts`` the first second of the last of them)
+SHELLY_SWITCH_STATUS = (
+    '{{"id":0,"source":"init","output":true,"apower":{apower},"voltage":{voltage},'
+    '"current":{current},"aenergy":{{"total":{a_total},"by_minute":[{a0},{a1},{a2}],'
+    '"minute_ts":{minute_ts}}},"ret_aenergy":{{"total":{r_total},"by_minute":[{r0},{r1},{r2}],'
+    '"minute_ts":{minute_ts}}},"temperature":{{"tC":{tc},"tF":{tf}}}}}'
+)
+#: the same status in an RPC response frame, with the collector's own stamp ``ts``
+SHELLY_SWITCH_RPC = '{{"id":{rid},"src":"{src}","result":' + SHELLY_SWITCH_STATUS + ',"ts":{ts}}}'
+#: what ``curl -sS`` prints (into the log, with ``2>&1``) when the plug does not answer
+CURL_TIMEOUT = (
+    "curl: (28) Failed to connect to 192.168.178.57 port 80 after 3002 ms: Timeout was reached"
+)
 TASMOTA_SENSOR = (
     'tele/{topic}/SENSOR {{"Time":"{time}","ENERGY":{{"TotalStartTime":"{tst}","Total":{total},'
     '"Yesterday":{yday},"Today":{today},"Period":{period},"Power":{power},'

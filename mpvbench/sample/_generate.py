@@ -13,6 +13,7 @@ import tomli_w
 
 from mpvbench import __version__
 from mpvbench.errors import ConfigError
+from mpvbench.sample import _cases as K
 from mpvbench.sample import _formats as F
 from mpvbench.sample import _quality as Q
 from mpvbench.sample._context import _Ctx, _epoch_s, _iso, _outage
@@ -29,6 +30,8 @@ from mpvbench.sample._physics import (
 from mpvbench.sample._writers import WRITERS
 
 ANSWER_KEY = "answer_key.json"
+#: formats whose readings carry the meter's cumulative energy counter
+COUNTER_FORMATS = ("shelly-gen1", "shelly-gen2", "tasmota")
 #: the wide-CSV system whose systems.toml tilt deliberately contradicts its Markdown
 CONTRADICTED_SYSTEM = "3a"
 TOML_TILT_CONTRADICTION_DEG = 30.0
@@ -142,7 +145,39 @@ def _write_wide(ctxs: list[_Ctx], out: Path, log: FaultLog, start: str) -> dict:
     for _sid, (fid, o0, o1) in outage.items():
         rows = np.where((bin_start >= o0) & (bin_start < o1))[0]
         log.faults[fid].lines.extend((rows + 2).tolist())
+    for ctx in ctxs:
+        _wide_clipping(ctx, log, bin_start.astype(float), outage.get(ctx.spec.system_id))
     return info
+
+
+def _wide_clipping(ctx: _Ctx, log: FaultLog, bin_start: np.ndarray, outage) -> None:
+    """The clipping entry of a wide-CSV system: the rows whose whole quarter-hour the inverter
+    held its rating (:func:`mpvbench.sample._cases.tag_clipping` for line logs)."""
+    windows = K.clipped_windows(ctx)
+    if not windows:
+        return
+    w = np.asarray(windows)
+    k = np.searchsorted(w[:, 0], bin_start, side="right") - 1
+    inside = (k >= 0) & (bin_start + 900.0 <= w[np.clip(k, 0, None), 1])
+    # the quarter-hour's mean at the limit (a bridged dip inside a window lowers it)
+    first = ((np.asarray(bin_start) - float(ctx.epoch[0])) // STEP_S).astype(np.int64)
+    steps = first[:, None] + np.arange(900 // STEP_S)[None, :]
+    mean_w = ctx.truth.p_ac_w[np.clip(steps, 0, len(ctx.epoch) - 1)].mean(axis=1)
+    inside &= mean_w >= (1.0 - K.CLIPPED_BAND_SHARE) * ctx.spec.ac_power_w
+    if outage is not None:
+        inside &= ~((bin_start >= outage[1]) & (bin_start < outage[2]))
+    fault = Fault(
+        "clipping",
+        ctx.spec.system_id,
+        "mpvbench/p_watt.csv",
+        f"the {ctx.spec.ac_power_w:.0f} W inverter holds its rating for whole quarter-hours "
+        "(windows in true UTC): information, the readings are true",
+        windows[0][0],
+        windows[-1][1],
+        lines=(np.flatnonzero(inside) + 2).tolist(),
+    )
+    fault.extra["windows"] = [[a, b] for a, b in windows]
+    log.add(fault)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -225,6 +260,23 @@ Fault kinds: {kinds}.
 # entry point
 
 
+def _gap_truth(ctx: _Ctx, t0: float, t1: float) -> dict:
+    """True energy [Wh] inside a gap ``[t0, t1)`` and in each quarter-hour that overlaps it."""
+    epoch = np.asarray(ctx.epoch, dtype=float)
+    e_step = np.clip(ctx.truth.p_ac_w, 0.0, None) * STEP_S / 3600.0
+    inside = (epoch >= t0) & (epoch < t1)
+    q0, q1 = np.floor(t0 / 900.0) * 900.0, np.ceil(t1 / 900.0) * 900.0
+    quarters = {}
+    for q in np.arange(q0, q1, 900.0):
+        sel = (epoch >= q) & (epoch < q + 900.0)
+        quarters[_iso(q)] = round(float(e_step[sel].sum()), 2)
+    return {
+        "counter": ctx.spec.fmt in COUNTER_FORMATS,
+        "true_e_wh": round(float(e_step[inside].sum()), 2),
+        "true_quarter_hour_e_wh": quarters,
+    }
+
+
 def _dst_changes(times: pd.DatetimeIndex, tz: str) -> list[float]:
     local = times.tz_convert(tz).tz_localize(None)
     offset = (local - times.tz_localize(None)) // pd.Timedelta("1s")
@@ -296,13 +348,14 @@ def generate(out_dir, *, seed: int, start: str, days: int, overwrite: bool) -> S
             )
         )  # fmt: skip
         ctxs[-1].qrng = np.random.default_rng([seed, 3, j])
+        ctxs[-1].crng = np.random.default_rng([seed, 4, j])
 
     counts: dict[str, dict] = {}
     files_of: dict[str, list[str]] = {}
     for ctx in ctxs:
         if ctx.spec.fmt == "mpvbench":
             continue
-        for lf in WRITERS[ctx.spec.fmt](ctx):
+        for lf in WRITERS[ctx.spec.writer or ctx.spec.fmt](ctx):
             counts[lf.rel_path] = lf.write(out, log)
             files_of.setdefault(ctx.spec.system_id, []).append(lf.rel_path)
     wide = [c for c in ctxs if c.spec.fmt == "mpvbench"]
@@ -340,6 +393,12 @@ def generate(out_dir, *, seed: int, start: str, days: int, overwrite: bool) -> S
     Q.metadata_faults(log, toml_doc)
     write_bytes(out / "systems.toml", tomli_w.dumps(toml_doc).encode())
 
+    # the truth inside every logger gap (the counter of a counting meter runs on across it)
+    by_sid = {c.spec.system_id: c for c in ctxs}
+    for f in log.faults:
+        if f.kind == "dropped_samples" and f.start is not None:
+            f.extra.update(_gap_truth(by_sid[f.system_id], f.start, f.end))
+
     # answer key
     t_start, t_end = float(ctxs[0].epoch[0]), float(ctxs[0].epoch[-1] + STEP_S)
     systems_key = {}
@@ -363,6 +422,8 @@ def generate(out_dir, *, seed: int, start: str, days: int, overwrite: bool) -> S
             "ac_power_w": spec.ac_power_w,
             "meter_model": spec.meter_model,
             "invert_power": spec.invert_power,
+            "meter_sign": spec.meter_sign,
+            "counter": spec.fmt in COUNTER_FORMATS,
             "device_ids": list(ctx.device_ids),
             "daily_e_wh": {d: round(float(e), 1) for d, e in zip(dates, daily)},
         }
@@ -387,6 +448,8 @@ def generate(out_dir, *, seed: int, start: str, days: int, overwrite: bool) -> S
             item["start"] = _iso(f.start)
             item["end"] = _iso(f.end)
         item["detail"] = f.detail
+        for name, value in f.extra.items():
+            item[name] = [[_iso(a), _iso(b)] for a, b in value] if name == "windows" else value
         faults.append(item)
     kinds = sorted({f["kind"] for f in faults})
     readme = _README.format(

@@ -55,6 +55,7 @@ class Fault:
     end: float | None = None
     lines: list[int] = field(default_factory=list)
     has_lines: bool = True
+    extra: dict = field(default_factory=dict)  # further answer-key fields of the fault
 
 
 class FaultLog:
@@ -75,6 +76,7 @@ class LineFile:
     header: str | None = None
     compress: bool = False
     lines: list[Line] = field(default_factory=list)
+    extra: dict = field(default_factory=dict)  # further answer-key counts of the file
 
     # -- building -----------------------------------------------------------------------------
     def candidates(self, rng: np.random.Generator, k: int, *, exclude: set[int] = frozenset()):
@@ -148,6 +150,7 @@ class LineFile:
             "rejected_lines": rejected_lines,
             "duplicate_lines": duplicate_lines,
             "skipped_lines": skipped_lines,
+            **self.extra,
         }
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from mpvbench.sample import _cases as K
 from mpvbench.sample import _formats as F
 from mpvbench.sample import _quality as Q
 from mpvbench.sample._context import (
@@ -19,6 +20,7 @@ from mpvbench.sample._context import (
     _standard_drops,
 )
 from mpvbench.sample._lines import Fault, LineFile
+from mpvbench.sample._plugs import write_collector, write_polled
 
 
 def _write_mystrom_json(ctx: _Ctx) -> list[LineFile]:
@@ -93,6 +95,7 @@ def _write_mystrom_json(ctx: _Ctx) -> list[LineFile]:
             )
         _duplicates(ctx, lf, 3)
         files.append(lf)
+    K.tag_clipping(ctx, files)
     return files
 
 
@@ -159,6 +162,7 @@ def _write_mystrom_csv(ctx: _Ctx) -> list[LineFile]:
         ],
     )
     _duplicates(ctx, lf, 4)
+    K.tag_clipping(ctx, [lf])
     return [lf]
 
 
@@ -174,6 +178,12 @@ def _write_shelly_gen1(ctx: _Ctx) -> list[LineFile]:
     p = ctx.measured(2)
     e_cum = ctx.e_cum_wh() + float(ctx.rng.uniform(2e4, 9e4))  # lifetime counter [Wh]
     _, counters = _minute_energy(ctx, idx, e_cum, 60.0)  # watt-minutes
+    total_wh = e_cum[idx + 1]  # the counter each sample reports [Wh]
+    reset = low = None
+    if "counter_reset" in ctx.spec.cases:
+        reset = K.counter_reset(ctx, rel, t, keep, total_wh)
+    if "energy_mismatch" in ctx.spec.cases:
+        low = K.power_reads_low(ctx, rel, p)
     mac = "".join(f"{b:02X}" for b in ctx.rng.integers(0, 256, 6))
     idx_k, t_k = idx[keep], t[keep]
     unixtime = np.floor(t_k).astype(np.int64)
@@ -188,7 +198,7 @@ def _write_shelly_gen1(ctx: _Ctx) -> list[LineFile]:
             "c0": F.fixed(counters[0][keep], 3),
             "c1": F.fixed(counters[1][keep], 3),
             "c2": F.fixed(counters[2][keep], 3),
-            "total": F.integers(np.floor(e_cum[idx_k + 1] * 60.0)),
+            "total": F.integers(np.floor(total_wh[keep] * 60.0)),
             "temp": F.fixed(ctx.truth.temp_plug_c[idx_k] + 6.0, 2),
         },
     )
@@ -196,6 +206,11 @@ def _write_shelly_gen1(ctx: _Ctx) -> list[LineFile]:
     for fid_spike, (w0, w1) in spiked:
         lf.tag_window(w0, w1, fid_spike)
     lf.tag_window(r0, r1, fid_irr)
+    if reset is not None:
+        fid_reset, t_first = reset
+        lf.tag_window(t_first, t_first + 1e-3, fid_reset)
+    if low is not None:
+        lf.tag_window(low[1], low[2], low[0])
     ctx.device_ids = [mac]
     _dst_faults(ctx, lf, "meters[0].timestamp")
     _corrupt(
@@ -211,6 +226,7 @@ def _write_shelly_gen1(ctx: _Ctx) -> list[LineFile]:
         ],
     )
     _duplicates(ctx, lf, 3)
+    K.tag_clipping(ctx, [lf])
     return [lf]
 
 
@@ -282,6 +298,7 @@ def _write_shelly_gen2(ctx: _Ctx) -> list[LineFile]:
         ],
     )
     _duplicates(ctx, lf, 3)
+    K.tag_clipping(ctx, [lf])
     return [lf]
 
 
@@ -293,8 +310,12 @@ def _write_tasmota(ctx: _Ctx) -> list[LineFile]:
     t = ctx.epoch[idx].astype(float)
     keep = np.ones(len(idx), dtype=bool)
     _standard_drops(ctx, rel, t, keep)
-    Q.decommissioned(ctx, rel)
+    if "decommissioned" in ctx.spec.cases:
+        Q.decommissioned(ctx, rel)
     p = np.round(ctx.measured(0))
+    if "hard_limit" in ctx.spec.cases:
+        # the inverter holds its rating exactly, and the whole-watt meter logs one value
+        p = np.where(ctx.truth.p_ac_w >= ctx.spec.ac_power_w - 1e-6, ctx.spec.ac_power_w, p)
     e_cum = ctx.e_cum_wh()
     e0_kwh = float(np.round(ctx.rng.uniform(80.0, 400.0), 3))
     day = ctx.weather.day_index[idx]
@@ -390,6 +411,7 @@ def _write_tasmota(ctx: _Ctx) -> list[LineFile]:
         ],
     )
     _duplicates(ctx, lf, 2)
+    K.tag_clipping(ctx, [lf])
     return [lf]
 
 
@@ -400,7 +422,7 @@ def _write_homeassistant(ctx: _Ctx) -> list[LineFile]:
     idx = ctx.sample_index(2)
     t = ctx.epoch[idx] + ctx.rng.uniform(0.0, 0.999, len(idx))
     p = ctx.measured(1)[idx]
-    state = -p if ctx.spec.invert_power else p  # this meter counts generation as negative
+    state = ctx.spec.meter_sign * p  # -1: this meter counts generation as negative
     state = np.round(state, 1) + 0.0
     # Home Assistant records a row only when the state changes
     changed = np.concatenate([[True], np.diff(state) != 0])
@@ -454,10 +476,13 @@ def _write_homeassistant(ctx: _Ctx) -> list[LineFile]:
         ],
     )
     _duplicates(ctx, lf, 3)
+    K.tag_clipping(ctx, [lf])
     return [lf]
 
 
 WRITERS = {
+    "shelly-plusplug-polled": write_polled,
+    "shelly-plusplug-collector": write_collector,
     "mystrom-json": _write_mystrom_json,
     "mystrom-csv": _write_mystrom_csv,
     "shelly-gen1": _write_shelly_gen1,

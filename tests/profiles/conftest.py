@@ -18,7 +18,7 @@ SEED = 7
 START = "2024-03-25"
 DAYS = 14
 #: answer-key fault kinds and the check that a validation reports for them
-FAULT_CHECKS = {"outage_zeros": "outage", "stuck_value": "stuck"}
+FAULT_CHECKS = {"outage_zeros": "outage", "stuck_value": "stuck", "inverted_sign": "inverted_sign"}
 
 
 @pytest.fixture(scope="session")
@@ -36,7 +36,8 @@ def answer_key(sample_raw) -> dict:
 
 
 def answer_key_flags(answer_key: dict) -> pa.Table:
-    """The flags a correct validation reports for the sample's outages and stuck runs.
+    """The flags a correct validation reports for the sample's outages, stuck runs and the
+    meter wired the other way.
 
     The answer key gives each fault's true UTC span ``[start, end)``; a flag period runs from
     its first to its last flagged reading, so ``end`` is taken one second earlier.

@@ -104,8 +104,12 @@ def parse_shelly_gen1(line: str):
 
 
 def parse_shelly_gen2(line: str):
+    """A Switch status, bare or in an RPC frame; the collector's ``ts`` where it added one, else
+    the device's ``aenergy.minute_ts`` (Shelly API docs: the first second of the last minute)."""
     d = json.loads(line)
-    return datetime.fromtimestamp(_number(d["ts"]), timezone.utc), _number(d["result"]["apower"])
+    status = d["result"] if "result" in d else d
+    stamp = d["ts"] if "ts" in d else status["aenergy"]["minute_ts"]
+    return datetime.fromtimestamp(_number(stamp), timezone.utc), _number(status["apower"])
 
 
 class NotAReading(Exception):
@@ -177,7 +181,8 @@ def test_same_seed_same_bytes_different_seed_differs(tmp_path):
 def test_size_and_layout(sample):
     out, key, _ = sample  # the generation time is measured in benchmarks, not asserted here
     total = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
-    assert total < 30e6
+    # eleven systems for two weeks; the polled plug alone logs 40,000 responses of 300 bytes
+    assert total < 60e6
     assert len(key["systems"]) >= 6
     assert {s["site"] for s in key["systems"].values()} == {"pforzheim", "karlsruhe"}
     formats = {s["format"] for s in key["systems"].values()}
@@ -253,6 +258,8 @@ def test_line_faults_at_the_stated_lines(sample):
         "not_commissioned", "decommissioned", "spike", "negative_power", "night_production",
         "sensor_offline", "irregular_stamps", "duplicate_stamps", "dst_gap",
         "orientation_mismatch", "rating_mismatch",
+        # ordinary recordings (mpvbench/sample/_cases.py)
+        "clipping", "counter_reset", "energy_mismatch", "inverted_sign",
     }  # fmt: skip
 
 
@@ -276,9 +283,15 @@ def test_time_faults(sample):
                 n for g in key["faults"] if g["kind"] == "clock_jump" and g["file"] == f["file"]
                 for n in g["lines"]
             }  # fmt: skip
-            inside = [n for n, (t, _) in ok.items() if start <= t < end and n not in jumped]
+            # a device stamp of the last complete minute is up to two minutes before the poll
+            early = 120 if key["counts"][f["file"]].get("stamp_field") else 0
+            last = end - pd.Timedelta(seconds=early)
+            inside = [n for n, (t, _) in ok.items() if start <= t < last and n not in jumped]
             assert not inside, f
             assert (end - start).total_seconds() >= 60
+            # the quarter-hours that overlap the gap hold it and a little more
+            quarters = f["true_quarter_hour_e_wh"]
+            assert min(quarters) <= f["start"] and f["true_e_wh"] <= sum(quarters.values()) + 1
         elif f["kind"] == "outage_zeros":
             powers = [ok[n][1] for n in f["lines"]]
             assert powers and all(p == 0.0 for p in powers)
@@ -364,9 +377,10 @@ def test_wide_csv_and_metadata(sample):
 
 
 def _daily_energy_wh(ok: dict, day: str, period_s: float) -> tuple[float, int]:
-    """Rectangle-rule energy of one local day [Wh] and the number of samples."""
+    """Rectangle-rule energy of one local day [Wh] and the number of samples (each sample held
+    for its logger's period; a polled plug's period drifts a little above its sleep)."""
     vals = [p for t, p in ok.values() if t.astimezone(BERLIN).date().isoformat() == day]
-    return sum(max(p, 0.0) for p in vals) * period_s / 3600.0, len(vals)
+    return sum(max(p, 0.0) for p in vals) * 86400.0 / max(len(vals), 1) / 3600.0, len(vals)
 
 
 def _clear_sky_bound_wh(site: dict, sysd: dict, day: str) -> float:
@@ -386,8 +400,12 @@ def _clear_sky_bound_wh(site: dict, sysd: dict, day: str) -> float:
 
 
 @pytest.mark.parametrize(
-    "sid", ["ka-mystrom", "pf-mystrom", "ka-shelly2", "pf-shelly1", "pf-tasmota", "ka-ha"]
-)
+    "sid",
+    [
+        "ka-mystrom", "pf-mystrom", "ka-shelly2", "pf-shelly1", "pf-tasmota", "ka-ha",
+        "ka-tasmota", "pf-plusplug", "ka-plusplug",
+    ],
+)  # fmt: skip
 def test_clear_day_energy_within_pvlib_clear_sky_bound(sample, sid):
     out, key, _ = sample
     sysd = key["systems"][sid]
@@ -400,7 +418,7 @@ def test_clear_day_energy_within_pvlib_clear_sky_bound(sample, sid):
     days = [d for d in site["clear_days"] if d not in faulty_days]
     assert days
     day = days[0]
-    sign = -1.0 if sysd["invert_power"] else 1.0  # this meter counts generation negative
+    sign = float(sysd["meter_sign"])  # -1: this meter counts generation negative
     ok = {}
     for rel in sysd["files"]:
         dups = set(key["counts"][rel]["duplicate_lines"])
@@ -416,7 +434,7 @@ def test_clear_day_energy_within_pvlib_clear_sky_bound(sample, sid):
         )
     else:
         e_wh, n = _daily_energy_wh(ok, day, sysd["sampling_s"])
-        assert n == pytest.approx(86400 / sysd["sampling_s"], abs=2)
+        assert n == pytest.approx(86400 / sysd["sampling_s"], rel=0.01)
     bound = _clear_sky_bound_wh(site, sysd, day)
     # The bound ignores the 3 % system loss, the ~3.5 % inverter loss, the incidence-angle loss
     # and temperature derating; together they take 7-20 % in spring, so a clear day must land
@@ -446,6 +464,13 @@ def test_counters_match_power_integral(sample):
             datetime.fromtimestamp(json.loads(line)["unixtime"], timezone.utc),
             json.loads(line)["meters"][0]["total"] / 60.0,
         ),
+        "ka-tasmota": lambda line: (
+            _local(json.loads(line.split(" ", 1)[1])["Time"]),
+            1000.0 * json.loads(line.split(" ", 1)[1])["ENERGY"]["Total"],
+        ),
+        # a plug that counts consumption: the feed-in is on its returned-energy counter
+        "pf-plusplug": lambda line: (None, json.loads(line)["ret_aenergy"]["total"]),
+        "ka-plusplug": lambda line: (None, json.loads(line)["result"]["ret_aenergy"]["total"]),
     }
     for sid, counter in checks.items():
         sysd = key["systems"][sid]
@@ -469,7 +494,9 @@ def test_counters_match_power_integral(sample):
             if day in faulty or len(rows) < 0.99 * 86400 / sysd["sampling_s"] - 60:
                 continue
             rows.sort()
-            integral = sum(max(p, 0.0) for _, p, _ in rows[1:]) * sysd["sampling_s"] / 3600
+            sign = sysd["meter_sign"]
+            held_s = (rows[-1][0] - rows[0][0]).total_seconds() / (len(rows) - 1)
+            integral = sum(max(sign * p, 0.0) for _, p, _ in rows[1:]) * held_s / 3600
             delta = rows[-1][2] - rows[0][2]
             # rectangle rule on samples vs the meter's own 10 s integral, plus counter rounding
             # (Tasmota 1 Wh, Shelly Gen1 1 Wmin): 3 % + 3 Wh
@@ -560,3 +587,94 @@ def test_readers_reject_exactly_the_answer_key_lines(sample):
         assert skipped == c["skipped"], rel
         assert accepted == c["good"] + c["duplicates"], rel
         assert rejected == set(c["rejected_lines"]), rel
+
+
+# --- ordinary recordings: polled plug, clipping, inverted meters, the counter ---------------
+
+
+def test_polled_plug_two_responses_share_a_device_minute(sample):
+    """A curl loop every ~30 s, nothing added: the only stamp is the device's minute_ts, shared
+    by the two polls of a minute. The key counts one reading per minute: the samples of a
+    minute are one reading, not a conflict."""
+    out, key, _ = sample
+    rel = key["systems"]["pf-plusplug"]["files"][0]
+    c = key["counts"][rel]
+    assert c["stamp_field"] == "aenergy.minute_ts" and c["poll_s"] == 30.0
+    lines, ok, _ = parse_file(out, key, rel)
+    dups = set(c["duplicate_lines"])
+    good = [n for n in ok if n not in dups]
+    docs = [json.loads(lines[n - 1]) for n in good]
+    assert all("ts" not in d and "result" not in d for d in docs)  # bare responses
+    minutes = [d["aenergy"]["minute_ts"] for d in docs]
+    assert len(set(minutes)) == c["readings"]
+    per_minute = pd.Series(minutes).value_counts()
+    assert per_minute.max() == 2 and (per_minute == 2).mean() > 0.95
+    # aenergy.by_minute[0] is the energy [mWh] of the minute minute_ts starts: consecutive
+    # minutes of the returned-energy counter differ by it (the counter's 1 mWh resolution)
+    by_min = {d["ret_aenergy"]["minute_ts"]: d["ret_aenergy"]["by_minute"][0] for d in docs}
+    first_total = {}
+    for d in docs:
+        first_total.setdefault(d["ret_aenergy"]["minute_ts"], d["ret_aenergy"]["total"])
+    assert set(by_min) == set(first_total)
+    # generation is negative power on this plug, and counts on ret_aenergy
+    day = [d for d in docs if d["apower"] < -100]
+    assert len(day) > 1000 and all(d["aenergy"]["by_minute"][0] == 0 for d in day)
+
+
+def test_hard_limit_logged_as_one_value(sample):
+    """ka-tasmota: 890 Wp on a 600 W inverter, a whole-watt meter: every reading the key lists
+    as clipping is exactly the rating, and the plateaus last hours on clear days."""
+    out, key, _ = sample
+    f = next(f for f in key["faults"] if f["kind"] == "clipping" and f["system_id"] == "ka-tasmota")
+    _, ok, _ = parse_file(out, key, f["file"])
+    powers = np.array([ok[n][1] for n in f["lines"] if n in ok])
+    # the truth within 1 % of the rating, the meter's 0.3 % + 0.2 W noise where below it
+    assert np.all(np.abs(powers - 600.0) <= 12.0)
+    assert np.mean(powers == 600.0) > 0.9  # held exactly: one value
+    longest = max((_ts(b) - _ts(a)).total_seconds() for a, b in f["windows"])
+    assert longest >= 3 * 3600
+
+
+def test_clipping_lines_sit_at_the_rating(sample):
+    """Every clipping entry: the listed readings are within the meter's noise of the rating."""
+    out, key, _ = sample
+    entries = [f for f in key["faults"] if f["kind"] == "clipping"]
+    assert {f["system_id"] for f in entries} >= {"ka-tasmota", "ka-shelly2", "3a"}
+    for f in entries:
+        rating = key["systems"][f["system_id"]]["ac_power_w"]
+        if f["file"].startswith("mpvbench/"):
+            p = pd.read_csv(out / f["file"])[f["system_id"]].to_numpy()
+            powers = p[np.array(f["lines"]) - 2]
+        else:
+            _, ok, _ = parse_file(out, key, f["file"])
+            powers = np.array([ok[n][1] for n in f["lines"] if n in ok])
+        assert len(powers) and np.all(np.abs(powers - rating) <= 0.02 * rating), f["system_id"]
+
+
+def test_counter_reset_and_power_reading_low(sample):
+    out, key, _ = sample
+    reset = next(f for f in key["faults"] if f["kind"] == "counter_reset")
+    low = next(f for f in key["faults"] if f["kind"] == "energy_mismatch")
+    lines = read_lines(out / reset["file"])
+    (n,) = reset["lines"]
+    total = [json.loads(lines[k - 1])["meters"][0]["total"] for k in (n - 1, n)]
+    assert total[1] < 0.01 * total[0]  # restarted from zero after the reboot
+    t_first = json.loads(lines[n - 1])["unixtime"]
+    assert _ts(reset["end"]).timestamp() <= t_first < _ts(reset["end"]).timestamp() + 60
+    # the low day: the counter's rise is the truth, the power integral 85 % of it
+    rows = [json.loads(lines[k - 1]) for k in low["lines"]]
+    e = [r["meters"][0]["total"] / 60.0 for r in rows]
+    integral = sum(max(r["meters"][0]["power"], 0.0) for r in rows[1:]) * 60 / 3600
+    assert integral / (e[-1] - e[0]) == pytest.approx(0.85, abs=0.02)
+
+
+def test_inverted_meters_with_and_without_the_setting(sample):
+    out, key, _ = sample
+    cfg = tomllib.loads((out / "systems.toml").read_text())["systems"]
+    assert key["systems"]["pf-plusplug"]["meter_sign"] == -1 and cfg["pf-plusplug"]["invert_power"]
+    assert key["systems"]["ka-ha"]["meter_sign"] == -1 and cfg["ka-ha"]["invert_power"]
+    assert key["systems"]["ka-plusplug"]["meter_sign"] == -1
+    assert "invert_power" not in cfg["ka-plusplug"]
+    (f,) = [f for f in key["faults"] if f["kind"] == "inverted_sign"]
+    assert f["system_id"] == "ka-plusplug"
+    assert f["start"] == key["period"]["start_utc"] and f["end"] == key["period"]["end_utc"]

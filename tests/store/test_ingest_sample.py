@@ -25,12 +25,19 @@ def sample(tmp_path_factory):
     return base, key, json.loads(result.stdout)
 
 
+def _polled(counts: dict) -> bool:
+    """A log whose device stamps more coarsely than it is polled (the sample's curl loop)."""
+    return "stamp_field" in counts
+
+
 def test_accounting_invariant_per_file(sample):
     base, key, report = sample
     store = mpvbench.open_store(base / "store")
     assert store.check() == []
     ingests = store.ingests().set_index("path")
     for rel, counts in key["counts"].items():
+        if _polled(counts):
+            continue  # test_polled_plug_samples_are_one_reading_per_minute
         row = ingests.loc[(base / "raw" / rel).resolve().as_posix()]
         assert row.status == "ok"
         assert (
@@ -50,6 +57,8 @@ def test_rejected_and_duplicate_lines_are_the_injected_ones(sample):
     base, key, _ = sample
     store = mpvbench.open_store(base / "store")
     for rel, counts in key["counts"].items():
+        if _polled(counts):
+            continue  # test_polled_plug_samples_are_one_reading_per_minute
         path = (base / "raw" / rel).resolve().as_posix()
         q = store.sql(
             "SELECT source_row, raw, reason FROM quarantine WHERE source_file = ?", [path]
@@ -58,6 +67,36 @@ def test_rejected_and_duplicate_lines_are_the_injected_ones(sample):
         assert q.reason.str.len().min() > 0 if len(q) else True
         d = store.sql("SELECT source_row FROM duplicates WHERE source_file = ?", [path])
         assert sorted(d.source_row) == sorted(counts["duplicate_lines"]), rel
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="ingest stamps each Shelly Switch.GetStatus sample with its aenergy.minute_ts, so the "
+    "second poll of a minute is quarantined as a conflicting reading (or counted as an exact "
+    "duplicate) instead of being combined with the first into one reading of that minute "
+    "(issue 16, item 1: the ingest side)",
+)
+def test_polled_plug_samples_are_one_reading_per_minute(sample):
+    """The polled plug: only the corrupt lines are quarantined, only the exact copies are
+    duplicates, and the samples that share a device minute are one reading per minute, with
+    the minute as its averaging period (DESIGN.md, readings)."""
+    base, key, _ = sample
+    store = mpvbench.open_store(base / "store")
+    polled = {rel: c for rel, c in key["counts"].items() if _polled(c)}
+    assert polled  # the sample has a polled plug: the test is not blind
+    for rel, counts in polled.items():
+        path = (base / "raw" / rel).resolve().as_posix()
+        q = store.sql("SELECT source_row FROM quarantine WHERE source_file = ?", [path])
+        assert sorted(q.source_row) == sorted(counts["rejected_lines"]), rel
+        d = store.sql("SELECT source_row FROM duplicates WHERE source_file = ?", [path])
+        assert sorted(d.source_row) == sorted(counts["duplicate_lines"]), rel
+        r = store.sql(
+            "SELECT count(*) AS n, min(interval_s) AS lo, max(interval_s) AS hi FROM readings "
+            "WHERE system_id = ?",
+            [counts["system_id"]],
+        )
+        assert int(r.n.iloc[0]) == counts["readings"], rel
+        assert r.lo.iloc[0] == r.hi.iloc[0] == 60.0, rel
 
 
 def test_quarantine_keeps_the_raw_text(sample):

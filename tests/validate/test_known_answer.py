@@ -14,6 +14,9 @@ Two scoring rules follow from what can be observed at all:
   ``OUTAGE_MIN_CLEARSKY_GHI``; the outage's other readings are neither counted nor penalised.
 - ``not_commissioned`` / ``decommissioned``: the key gives the span from the start to the first
   production (from the last production to the end); the readings inside it are the truth.
+  ``inverted_sign`` likewise: the span of a meter that counts generation as negative.
+- ``clipping`` is information, not a fault, but scored the same way: the key lists the
+  readings logged while the inverter held its rating.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from mpvbench.validate.checks import OUTAGE_MIN_CLEARSKY_GHI
 #: answer-key kind -> check name (the others have the check's own name)
 KIND_TO_CHECK = {"outage_zeros": "outage", "stuck_value": "stuck"}
 SYSTEM_LEVEL = ("orientation_mismatch", "rating_mismatch")
-SPAN_ONLY = ("not_commissioned", "decommissioned")
+SPAN_ONLY = ("not_commissioned", "decommissioned", "inverted_sign")
 MIN_SCORE = 0.9
 
 
@@ -80,13 +83,7 @@ def _truth(readings: pd.DataFrame, key: dict, check: str) -> set[int]:
     return out
 
 
-#: checks the sample does not inject yet
-NOT_IN_SAMPLE = ("clipping", "inverted_sign", "energy_mismatch", "counter_reset")
-
-
-@pytest.mark.parametrize(
-    "check", [c for c in CHECKS if c not in SYSTEM_LEVEL and c not in NOT_IN_SAMPLE]
-)
+@pytest.mark.parametrize("check", [c for c in CHECKS if c not in SYSTEM_LEVEL])
 def test_each_injected_fault_found_with_precision_and_recall(validated, check):
     _, key, _, readings, flags = validated
     truth = _truth(readings, key, check)
