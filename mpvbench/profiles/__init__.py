@@ -20,11 +20,14 @@ Every interval of every system gets a ``source``:
   better than its own measurements do, else from the system's own measurements around the gap;
   nights are 0 W;
 - ``missing``: nothing could be said (a gap longer than 3 days with no same-site system, or a
-  period flagged ``not_commissioned``/``decommissioned``).
+  period flagged ``not_commissioned``/``decommissioned``/``inverted_sign``).
 
 ``fill_reason`` names the flag whose readings were discarded (``outage``, ``stuck``, ``spike``,
-``negative_power``, ``night_production``, ...) or ``gap`` for readings that are simply absent;
+``negative_power``, ``night_production``, ``inverted_sign``, ...) or ``gap`` for readings that
+are simply absent, ``gap+counter`` where the meter's energy counter spans the gap and the fill
+holds exactly its increase (:func:`mpvbench.profiles._fill.constrain_to_counter`);
 ``coverage`` is the share of the interval backed by readings. Readings are never modified.
+Every build ends with one line per system (:mod:`mpvbench.profiles._summary`).
 """
 
 from __future__ import annotations

@@ -4,10 +4,13 @@
 >>> summary = generate_sample("raw", seed=42)          # doctest: +SKIP
 >>> print(summary)                                     # doctest: +SKIP
 
-The folder holds logs of eight systems at two sites in seven raw formats (MPVBench wide CSV with
-Markdown metadata, myStrom JSON lines and CSV, Shelly Gen1 and Gen2, Tasmota MQTT, Home
+The folder holds logs of eleven systems at two sites in seven raw formats (MPVBench wide CSV
+with Markdown metadata, myStrom JSON lines and CSV, Shelly Gen1 and Gen2, Tasmota MQTT, Home
 Assistant history), a ``systems.toml``, a ``README.md`` and ``answer_key.json`` listing every
-injected fault and the exact accounting of each file.
+injected fault, the cases of ordinary recordings (clipping, a polled plug stamped by its
+device minute, meters that count generation as negative, counters across gaps and resets:
+:mod:`mpvbench.sample._cases`, :mod:`mpvbench.sample._plugs`), the exact accounting of each
+file and the true daily energy of each system.
 """
 
 from __future__ import annotations

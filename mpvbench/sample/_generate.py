@@ -240,8 +240,10 @@ Layout:
 - `mpvbench/` — two systems in the MPVBench release layout: wide `p_watt.csv` / `t_celsius.csv`
   (15-minute means, naive stamps at fixed UTC+01:00, interval start) and Markdown metadata.
 - one folder per vendor-logged system: myStrom JSON lines (one month gzipped) and CSV, Shelly
-  Gen1 `/status` and Gen2 `Switch.GetStatus` JSON lines, Tasmota MQTT `tele/.../SENSOR` lines,
-  a Home Assistant `history.csv`.
+  Gen1 `/status` and Gen2 `Switch.GetStatus` JSON lines (`pf-plusplug`: a curl loop's bare
+  responses every 30 s with no stamp added, so two polls share the device's `aenergy.minute_ts`;
+  `ka-plusplug`: a collector's RPC frames with its own `ts`), Tasmota MQTT `tele/.../SENSOR`
+  lines, a Home Assistant `history.csv`.
 - `answer_key.json` — what a correct pipeline should find. `faults` lists every injected fault
   (kind, system, file, 1-based physical line numbers of the decompressed file with the header as
   line 1, and/or a start/end in true UTC; the lines of a `clock_jump` carry stamps that are
@@ -249,8 +251,13 @@ Layout:
   of them are good readings, lines a correct reader must reject (corrupt lines, Tasmota STATE
   messages, Home Assistant `unavailable`/`unknown` states) and exact duplicates of the line before:
   `lines = good + rejected + duplicates`, with the rejected and duplicate line numbers listed.
-  `systems` gives the true parameters of each system and its true daily AC energy; `sites` gives
-  the weather regime of each day.
+  A polled file's `readings` is the number of device minutes its good lines hold: one reading
+  each. `systems` gives the true parameters of each system (`meter_sign` -1: the meter counts
+  generation as negative; `invert_power`: what systems.toml says) and its true daily AC energy;
+  `sites` gives the weather regime of each day. Not every entry of `faults` is a fault:
+  `clipping` lists the windows (true UTC) and lines in which an inverter held its rating (the
+  readings are true), and every `dropped_samples` entry holds the true energy inside the gap and
+  in each quarter-hour around it, and whether the meter's counter runs across it.
 
 Fault kinds: {kinds}.
 """

@@ -41,11 +41,13 @@ from mpvbench.sample import generate_sample
 def sample_command(out_dir: str, seed: int, days: int, start: str, force: bool) -> None:
     """Write a realistic synthetic raw dataset of balcony PV smart-plug logs to OUT_DIR.
 
-    Eight systems at two sites, logged in seven raw formats (MPVBench wide CSV with Markdown
+    Eleven systems at two sites, logged in seven raw formats (MPVBench wide CSV with Markdown
     metadata, myStrom JSON and CSV, Shelly Gen1 and Gen2, Tasmota, Home Assistant), produced with
     pvlib clear-sky physics and a seeded cloud model, with injected faults (outage days, gaps,
-    duplicate and corrupt lines, a DST change, a stuck value, a clock jump) listed in
-    OUT_DIR/answer_key.json, plus OUT_DIR/systems.toml and OUT_DIR/README.md.
+    duplicate and corrupt lines, a DST change, a stuck value, a clock jump) and ordinary
+    recordings (inverters that clip, a Shelly plug polled every 30 s, meters that count
+    generation as negative, counter resets) listed in OUT_DIR/answer_key.json with the true
+    daily energy of each system, plus OUT_DIR/systems.toml and OUT_DIR/README.md.
 
     \b
     Example:

@@ -177,6 +177,9 @@ CLIPPING_TOLERANCE_SHARE = 0.01
 CLIPPING_TOLERANCE_W = 3.0
 #: a plateau lasts at least this long to be flagged as clipping [s]
 CLIPPING_MIN_DURATION_S = 900.0
+#: ... and holds at least this many readings (two quarter-hour means near the rating are a
+#: smooth peak as often as a plateau) [-]
+CLIPPING_MIN_READINGS = 3
 #: readings off the plateau for at most this long (meter noise, a passing cloud's edge) do not
 #: break it [s]
 CLIPPING_MAX_BREAK_S = 60.0
@@ -277,6 +280,7 @@ class Thresholds:
     clipping_tolerance_share: float = CLIPPING_TOLERANCE_SHARE
     clipping_tolerance_w: float = CLIPPING_TOLERANCE_W
     clipping_min_duration_s: float = CLIPPING_MIN_DURATION_S
+    clipping_min_readings: int = CLIPPING_MIN_READINGS
     clipping_max_break_s: float = CLIPPING_MAX_BREAK_S
     clipping_min_potential_share: float = CLIPPING_MIN_POTENTIAL_SHARE
     clipping_min_swing_share: float = CLIPPING_MIN_SWING_SHARE

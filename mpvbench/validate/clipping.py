@@ -33,7 +33,8 @@ The rule used instead, with pvlib's clear-sky chain of :mod:`mpvbench.profiles._
    of it, and, where same-site systems logged at the time, while one of them produced. These
    are the readings a limit can explain; the stuck check spares them.
 4. **Clipping** (:func:`clipping`): runs of candidates (joined across breaks of a minute:
-   meter noise) that last :data:`~mpvbench.validate.checks.CLIPPING_MIN_DURATION_S`; at an
+   meter noise) that last :data:`~mpvbench.validate.checks.CLIPPING_MIN_DURATION_S` (and
+   three readings: two quarter-hour means near the rating are no plateau); at an
    observed level other than the rating, the potential must also vary over the run by
    :data:`~mpvbench.validate.checks.CLIPPING_MIN_SWING_SHARE` of the level or more (flat power
    under a curved potential: the shape of a limit, which a smooth noon peak does not have);
@@ -189,7 +190,8 @@ def clipping(
     Runs of consecutive candidates (:func:`plateau_candidates`) at one level, joined across
     breaks of at most :data:`~mpvbench.validate.checks.CLIPPING_MAX_BREAK_S` (meter noise),
     are clipping when they last :data:`~mpvbench.validate.checks.CLIPPING_MIN_DURATION_S`
-    (from the first stamp to one typical step after the last). A plateau at an observed level
+    (from the first stamp to one typical step after the last) and hold
+    :data:`~mpvbench.validate.checks.CLIPPING_MIN_READINGS` readings. A plateau at an observed level
     other than the rating ``rating_w`` must also see the potential vary by
     :data:`~mpvbench.validate.checks.CLIPPING_MIN_SWING_SHARE` of the level (a smooth peak is
     no plateau). Readings the stuck check found frozen (``stuck``) are left out.
@@ -220,7 +222,7 @@ def clipping(
             joined.append(run)
     for i, j, level in joined:
         duration = t[j - 1] - t[i] + step
-        if duration < th.clipping_min_duration_s:
+        if duration < th.clipping_min_duration_s or j - i < th.clipping_min_readings:
             continue
         at_rating = rating_w is not None and level == float(rating_w)
         swing = float(pot[i:j].max() - pot[i:j].min())

@@ -49,6 +49,14 @@ def test_build_export_and_rerun(runner, fresh_store, tmp_path):
     )
     assert res.exit_code == 0, res.output
     assert "flags table is empty" in res.output and "written" in res.output
+    # one line per system: readings, measured/filled/missing, energy, and the counter beside it
+    lines = res.output.split("per system:")[1].splitlines()
+    systems = set(fresh_store.systems()["system_id"])
+    described = {x.split(":")[0] for x in lines if x and not x.startswith(" ")} & systems
+    assert described == systems
+    (tasmota,) = [x for x in lines if x.startswith("pf-tasmota: ")]
+    assert "measured" in tasmota and "filled" in tasmota and "missing" in tasmota
+    assert "counter" in tasmota and "kWh" in tasmota
     csv = pd.read_csv(out)
     assert list(csv.columns)[:7] == [
         "system_id",

@@ -135,3 +135,33 @@ def test_config_thresholds_change_the_findings(store_copy, tmp_path):
     doc = json.loads(_run("--store", str(store.path), "--json").stdout)
     assert doc["systems"]["ka-mystrom"]["checks"]["stuck"]["n_flagged"] > 0
     assert np.isclose(doc["thresholds"]["stuck_min_duration_s"], 1800.0)
+
+
+def test_the_table_ends_with_a_line_per_system_a_user_can_trust(store_copy):
+    """Times carry their zone, metadata findings are findings (no "100 % of readings"), and
+    every system has its line; the meter wired the other way gets warnings with the hint."""
+    store, key = store_copy
+    out = _run("--store", str(store.path)).stdout
+    assert "(times in UTC)" in out
+    flagged = [x for x in out.splitlines() if x.startswith(("ka-shelly2 ", "pf-shelly1 "))]
+    assert flagged and all(x.count(" UTC") == 2 for x in flagged if " .. " in x)
+    for line in out.splitlines():
+        if "orientation_mismatch" in line or "rating_mismatch" in line:
+            assert "100.0%" not in line, line
+    findings = out.split("metadata findings")[1].split("per system:")[0]
+    assert "pf-tasmota: orientation_mismatch: production's shape fits" in findings
+    assert "ka-mystrom: rating_mismatch: observed peak" in findings
+    lines = out.split("per system:")[1].splitlines()
+    for sid in key["systems"]:
+        (line,) = [x for x in lines if x.startswith(f"{sid}: ")]
+        assert "readings" in line and "rejected at ingest" in line and "in doubt" in line
+    (counter,) = [x for x in lines if x.startswith("pf-tasmota: ")]
+    assert "from power" in counter and "from the counter" in counter
+    warnings = [x.strip() for x in lines if x.strip().startswith("WARNING ka-plusplug:")]
+    assert any("no measured energy" in w and "inverted_sign" in w for w in warnings)
+    assert any("set invert_power = true under [systems.ka-plusplug]" in w for w in warnings)
+    doc = json.loads(_run("--store", str(store.path), "--json").stdout)
+    summary = doc["systems"]["ka-plusplug"]["summary"]
+    assert (
+        summary["warnings"] and summary["readings"] == doc["systems"]["ka-plusplug"]["n_readings"]
+    )

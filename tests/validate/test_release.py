@@ -89,3 +89,24 @@ def test_metadata_findings(release):
     assert 240 <= est["azimuth_deg"] <= 315
     assert set(flags.loc[flags["check"] == "rating_mismatch", "system_id"]) == {"1b"}
     assert report.systems["1b"]["notes"]["observed_peak_w"] > 630
+
+
+def test_no_clipped_reading_is_stuck(release):
+    """Clipping is information, never a fault: no reading of the release lies in both a
+    ``clipping`` and a ``stuck`` period, and clipping discards nothing in the profiles."""
+    store, report, flags = release
+    readings = store.readings(columns=["system_id", "ts"])
+    for sid, group in readings.groupby("system_id"):
+        ts = group["ts"]
+        masks = {}
+        for check in ("clipping", "stuck"):
+            f = flags[(flags.system_id == sid) & (flags["check"] == check)]
+            m = pd.Series(False, index=ts.index)
+            for row in f.itertuples():
+                m |= (ts >= row.start) & (ts <= row.end)
+            masks[check] = m
+        assert not (masks["clipping"] & masks["stuck"]).any(), sid
+    assert set(flags.loc[flags["check"] == "clipping", "severity"]) <= {"info"}
+    from mpvbench.profiles import INVALIDATING_CHECKS
+
+    assert "clipping" not in INVALIDATING_CHECKS
