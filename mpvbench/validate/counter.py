@@ -42,12 +42,10 @@ __all__ = ["CounterSteps", "counter_steps", "counter_reset", "energy_mismatch", 
 
 @dataclass
 class CounterSteps:
-    """Consecutive reading pairs ``(i, i + 1)`` in time order.
+    """Consecutive reading pairs ``(i, i + 1)`` in time order, pair ``i`` at position ``i``.
 
     Attributes
     ----------
-    first : numpy.ndarray of int
-        Position of the pair's first reading.
     power_wh, counter_wh : numpy.ndarray
         Energy of the power over the pair [Wh], and the counter's increase [Wh] (NaN where
         either reading has no counter).
@@ -57,7 +55,6 @@ class CounterSteps:
         The counter fell by more than ``COUNTER_RESET_MIN_DROP_WH``.
     """
 
-    first: np.ndarray
     power_wh: np.ndarray
     counter_wh: np.ndarray
     covered: np.ndarray
@@ -74,7 +71,7 @@ def counter_steps(readings: pd.DataFrame, th: Thresholds) -> CounterSteps:
     n = len(readings)
     if n < 2:
         empty = np.zeros(0)
-        return CounterSteps(empty.astype(int), empty, empty, empty.astype(bool), empty.astype(bool))
+        return CounterSteps(empty, empty, empty.astype(bool), empty.astype(bool))
     t = _epoch_s(readings["ts"])
     p = readings["p_w"].to_numpy(dtype=float)
     e = (
@@ -98,7 +95,7 @@ def counter_steps(readings: pd.DataFrame, th: Thresholds) -> CounterSteps:
     covered = dt <= th.energy_max_span_factor * step if np.isfinite(step) else np.zeros(n - 1, bool)
     with np.errstate(invalid="ignore"):
         reset = de < -th.counter_reset_min_drop_wh
-    return CounterSteps(np.arange(n - 1), power_wh, de, covered, reset)
+    return CounterSteps(power_wh, de, covered, reset)
 
 
 def counter_reset(readings: pd.DataFrame, steps: CounterSteps, *, exclude=None) -> pd.Series:
@@ -108,8 +105,8 @@ def counter_reset(readings: pd.DataFrame, steps: CounterSteps, *, exclude=None) 
     off interleaves with its neighbours in time order, so its counter seems to fall).
     """
     out = np.zeros(len(readings), dtype=bool)
-    if len(steps.first):
-        out[steps.first[steps.reset] + 1] = True
+    if len(steps.reset):
+        out[np.flatnonzero(steps.reset) + 1] = True
     if exclude is not None:
         ex = np.asarray(exclude, dtype=bool)
         out &= ~ex
@@ -149,8 +146,7 @@ def energy_mismatch(
         return _series(out, readings), []
     t = _epoch_s(readings["ts"])
     day = _local_day(t, system)
-    first = steps.first[use]
-    d_pair = day[first]
+    d_pair = day[:-1][use]
     days, inv = np.unique(d_pair, return_inverse=True)
     pw = np.bincount(inv, weights=steps.power_wh[use], minlength=len(days))
     cw = np.bincount(inv, weights=steps.counter_wh[use], minlength=len(days))

@@ -163,3 +163,19 @@ def test_store_profiles_filters_and_wide(built, sample_store):
     assert isinstance(wide.index, pd.DatetimeIndex) and str(wide.index.tz) == "UTC"
     assert len(wide) == 96 and "3a" in wide.columns
     np.testing.assert_allclose(wide["3a"].to_numpy(), sub["p_w"].to_numpy())
+
+
+def test_store_and_memory_paths_agree(fresh_store):
+    """``build_profiles`` (chunked reads, the counter's gaps found by SQL) and
+    ``profiles_from_frames`` (all readings in memory, the gaps found by numpy) give the same
+    profiles, the counter-bounded gaps included."""
+    from mpvbench.profiles import profiles_from_frames
+
+    build_profiles(fresh_store, chunk_days=3)
+    stored = fresh_store.profiles().drop(columns="profile_id")
+    readings = fresh_store.readings(columns=["system_id", "ts", "p_w", "e_wh", "interval_s"])
+    memory = profiles_from_frames(readings, fresh_store.systems())
+    assert (stored["fill_reason"] == "gap+counter").sum() > 10  # the test is not blind
+    memory = memory.sort_values(["system_id", "ts"]).reset_index(drop=True)
+    stored = stored.sort_values(["system_id", "ts"]).reset_index(drop=True)
+    pd.testing.assert_frame_equal(stored, memory[stored.columns], check_dtype=False, rtol=1e-9)
