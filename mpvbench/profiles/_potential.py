@@ -44,6 +44,7 @@ __all__ = [
     "PotentialSystem",
     "potential_ac_w",
     "potentials_ac_w",
+    "potentials_at",
 ]
 
 log = logging.getLogger(__name__)
@@ -192,6 +193,25 @@ def potentials_ac_w(
     )
     solpos = loc.get_solarposition(times)
     cs = loc.get_clearsky(times, model="ineichen", solar_position=solpos)
+    clipped, unclipped = potentials_at(system, times, solpos, cs)
+    return (
+        clipped.reshape(len(starts), SUBSTEPS).mean(axis=1),
+        unclipped.reshape(len(starts), SUBSTEPS).mean(axis=1),
+    )
+
+
+def potentials_at(
+    system: PotentialSystem,
+    times: pd.DatetimeIndex,
+    solpos: pd.DataFrame,
+    clearsky: pd.DataFrame,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clear-sky AC power at instants whose solar position and clear sky are known [W].
+
+    Steps 3-6 of the module docstring on pvlib's ``get_solarposition`` and ``get_clearsky``
+    frames of ``times`` (the clipping check passes the ones it has computed for the sun), with
+    and without the inverter limit.
+    """
     dni_extra = pvlib.irradiance.get_extra_radiation(times)
     airmass = pvlib.atmosphere.get_relative_airmass(solpos["apparent_zenith"])
     poa = pvlib.irradiance.get_total_irradiance(
@@ -199,9 +219,9 @@ def potentials_ac_w(
         system.azimuth_deg,
         solpos["apparent_zenith"],
         solpos["azimuth"],
-        cs["dni"],
-        cs["ghi"],
-        cs["dhi"],
+        clearsky["dni"],
+        clearsky["ghi"],
+        clearsky["dhi"],
         dni_extra=dni_extra,
         airmass=airmass,
         albedo=ALBEDO,
@@ -228,5 +248,5 @@ def potentials_ac_w(
         )
         pac = np.clip(np.nan_to_num(pac), 0.0, pac_w)
         pac[night] = 0.0
-        out.append(pac.reshape(len(starts), SUBSTEPS).mean(axis=1))
+        out.append(pac)
     return out[0], out[1]

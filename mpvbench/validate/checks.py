@@ -662,26 +662,33 @@ def inverted_sign(
     d = day - d0
     n_days = int(d.max()) + 1
     pz = np.nan_to_num(p)
-    neg = np.where(pz < -th.inverted_min_p_w, -pz, 0.0)
-    pos = np.where(pz > th.inverted_min_p_w, pz, 0.0)
+    li = np.flatnonzero(lit)
+    dl, pl, wl = d[li], pz[li], w[li]
+    gl = np.nan_to_num(sun.ghi_clearsky[li])
+    neg_l = np.where(pl < -th.inverted_min_p_w, -pl, 0.0)
+    pos_l = np.where(pl > th.inverted_min_p_w, pl, 0.0)
 
-    def per_day(values, mask):
-        return np.bincount(d[mask], weights=values[mask], minlength=n_days)
+    def per_day(values, days=dl):
+        return np.bincount(days, weights=values, minlength=n_days)
 
-    neg_wh = per_day(neg * w, lit)
-    pos_wh = per_day(pos * w, lit)
-    cnt = per_day(np.ones(n), lit)
-    x, y = -pz, np.nan_to_num(sun.ghi_clearsky)
-    sx, sy = per_day(x, lit), per_day(y, lit)
-    sxx, syy, sxy = per_day(x * x, lit), per_day(y * y, lit), per_day(x * y, lit)
+    neg_wh, pos_wh = per_day(neg_l * wl), per_day(pos_l * wl)
+    cnt = np.bincount(dl, minlength=n_days).astype(float)
+    x = -pl
+    sx, sy = per_day(x), per_day(gl)
+    sxx, syy, sxy = per_day(x * x), per_day(gl * gl), per_day(x * gl)
+    di = np.flatnonzero(dark)
+    neg_d = np.clip(-pz[di], 0.0, None)
+    neg_d = np.where(neg_d > th.inverted_min_p_w, neg_d, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         cov = sxy - sx * sy / cnt
         var = (sxx - sx * sx / cnt) * (syy - sy * sy / cnt)
         corr = np.where(var > 0, cov / np.sqrt(var), np.nan)
-        mean_neg_day = per_day(neg, lit) / cnt
-        n_night = per_day(np.ones(n), dark)
-        night_all = float(neg[dark].mean()) if dark.any() else 0.0
-        mean_neg_night = np.where(n_night > 0, per_day(neg, dark) / n_night, night_all)
+        mean_neg_day = per_day(neg_l) / cnt
+        n_night = np.bincount(d[di], minlength=n_days).astype(float)
+        night_all = float(neg_d.mean()) if len(di) else 0.0
+        mean_neg_night = np.where(
+            n_night > 0, per_day(neg_d, d[di]) / np.maximum(n_night, 1), night_all
+        )
     decided = (neg_wh >= th.inverted_min_wh) | (pos_wh >= th.inverted_min_wh)
     inverted = (
         decided

@@ -385,13 +385,14 @@ def _lookup(series: pd.Series, keys: np.ndarray, missing) -> np.ndarray:
 def _potential_w(t_s: np.ndarray, system: C.SystemInfo, sun: C.SunData) -> np.ndarray | None:
     """The system's unclipped clear-sky AC potential at epoch seconds ``t_s`` [W].
 
-    pvlib's chain of :func:`mpvbench.profiles._potential.potential_ac_w` without the inverter
-    limit, as 5-minute means on the sun's grid, interpolated; None without coordinates or
-    module power (a limit cannot be told from a frozen meter without it).
+    pvlib's chain of :mod:`mpvbench.profiles._potential` without the inverter limit, on the
+    sun's 5-minute grid (its solar position and Ineichen clear sky, computed once for all the
+    checks), interpolated; None without coordinates or module power (a limit cannot be told
+    from a frozen meter without it).
     """
     if not system.located or not system.dc_power_w or "grid" not in sun.extra or len(t_s) == 0:
         return None
-    from mpvbench.profiles._potential import PotentialSystem, potential_ac_w
+    from mpvbench.profiles._potential import PotentialSystem, potentials_at
 
     ps = PotentialSystem.from_row(
         {
@@ -404,9 +405,8 @@ def _potential_w(t_s: np.ndarray, system: C.SystemInfo, sun: C.SunData) -> np.nd
         }
     )
     grid = sun.extra["grid"]
-    pot = potential_ac_w(ps, grid, float(C._GRID_S), clip=False)
-    xg = grid.asi8.astype(np.float64) / 1e9 + C._GRID_S / 2
-    return np.interp(t_s, xg, pot)
+    _, pot = potentials_at(ps, grid, sun.extra["solpos"], sun.extra["clearsky"])
+    return np.interp(t_s, grid.asi8.astype(np.float64) / 1e9, pot)
 
 
 def validate_system(
