@@ -43,6 +43,8 @@ __all__ = [
     "DEFAULT_AC_POWER_W",
     "PotentialSystem",
     "potential_ac_w",
+    "potentials_ac_w",
+    "potentials_at",
 ]
 
 log = logging.getLogger(__name__)
@@ -143,7 +145,7 @@ def _altitude_m(lat: float, lon: float) -> float:
 
 
 def potential_ac_w(
-    system: PotentialSystem, starts: pd.DatetimeIndex, resolution_s: float
+    system: PotentialSystem, starts: pd.DatetimeIndex, resolution_s: float, *, clip: bool = True
 ) -> np.ndarray:
     """Mean clear-sky AC power of each interval [W].
 
@@ -155,17 +157,30 @@ def potential_ac_w(
         Interval starts, tz-aware.
     resolution_s : float
         Interval length [s].
+    clip : bool, default True
+        Clip at the inverter rating; False: what an inverter of the same nominal efficiency
+        without a limit would deliver (what the modules could give: the clipping check of
+        :mod:`mpvbench.validate.clipping` compares a plateau with it).
 
     Returns
     -------
     array
-        Mean AC power over each interval [W], 0 at night, at most ``system.ac_power_w``.
+        Mean AC power over each interval [W], 0 at night, at most ``system.ac_power_w`` when
+        ``clip``.
     """
+    clipped, unclipped = potentials_ac_w(system, starts, resolution_s)
+    return clipped if clip else unclipped
+
+
+def potentials_ac_w(
+    system: PotentialSystem, starts: pd.DatetimeIndex, resolution_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`potential_ac_w` clipped and unclipped, from one evaluation of the chain [W]."""
     starts = pd.DatetimeIndex(starts)
     if starts.tz is None:
         raise ValueError("interval starts must be tz-aware")
     if len(starts) == 0:
-        return np.zeros(0)
+        return np.zeros(0), np.zeros(0)
     offsets = (np.arange(SUBSTEPS) + 0.5) * resolution_s / SUBSTEPS
     times = pd.DatetimeIndex(
         (starts.asi8[:, None] + (offsets * 1e9).astype(np.int64)[None, :]).ravel(), tz="UTC"
@@ -178,6 +193,25 @@ def potential_ac_w(
     )
     solpos = loc.get_solarposition(times)
     cs = loc.get_clearsky(times, model="ineichen", solar_position=solpos)
+    clipped, unclipped = potentials_at(system, times, solpos, cs)
+    return (
+        clipped.reshape(len(starts), SUBSTEPS).mean(axis=1),
+        unclipped.reshape(len(starts), SUBSTEPS).mean(axis=1),
+    )
+
+
+def potentials_at(
+    system: PotentialSystem,
+    times: pd.DatetimeIndex,
+    solpos: pd.DataFrame,
+    clearsky: pd.DataFrame,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clear-sky AC power at instants whose solar position and clear sky are known [W].
+
+    Steps 3-6 of the module docstring on pvlib's ``get_solarposition`` and ``get_clearsky``
+    frames of ``times`` (the clipping check passes the ones it has computed for the sun), with
+    and without the inverter limit.
+    """
     dni_extra = pvlib.irradiance.get_extra_radiation(times)
     airmass = pvlib.atmosphere.get_relative_airmass(solpos["apparent_zenith"])
     poa = pvlib.irradiance.get_total_irradiance(
@@ -185,9 +219,9 @@ def potential_ac_w(
         system.azimuth_deg,
         solpos["apparent_zenith"],
         solpos["azimuth"],
-        cs["dni"],
-        cs["ghi"],
-        cs["dhi"],
+        clearsky["dni"],
+        clearsky["ghi"],
+        clearsky["dhi"],
         dni_extra=dni_extra,
         airmass=airmass,
         albedo=ALBEDO,
@@ -205,10 +239,14 @@ def potential_ac_w(
     pdc = np.asarray(
         pvlib.pvsystem.pvwatts_dc(poa_eff, temp_cell, system.pdc0_w, GAMMA_PDC), dtype=float
     ) * (1.0 - SYSTEM_LOSS)
-    pac = np.asarray(
-        pvlib.inverter.pvwatts(pdc, system.ac_power_w / ETA_INV_NOM, eta_inv_nom=ETA_INV_NOM),
-        dtype=float,
-    )
-    pac = np.clip(np.nan_to_num(pac), 0.0, system.ac_power_w)
-    pac[np.asarray(solpos["apparent_zenith"]) >= 90.0] = 0.0
-    return pac.reshape(len(starts), SUBSTEPS).mean(axis=1)
+    night = np.asarray(solpos["apparent_zenith"]) >= 90.0
+    out = []
+    for pac_w in (system.ac_power_w, max(system.ac_power_w, system.pdc0_w * 2.0)):
+        pac = np.asarray(
+            pvlib.inverter.pvwatts(pdc, pac_w / ETA_INV_NOM, eta_inv_nom=ETA_INV_NOM),
+            dtype=float,
+        )
+        pac = np.clip(np.nan_to_num(pac), 0.0, pac_w)
+        pac[night] = 0.0
+        out.append(pac)
+    return out[0], out[1]

@@ -31,6 +31,8 @@ kind            valid values                                e.g.
 ``factor``      ``0 < x <= 10**6`` [-]                      ``spike_rating_factor``
 ``steps``       ``0 <= x <= 10**6`` [-] (logger steps)      ``dst_tolerance_steps``
 ``gain``        ``0 <= x <= 2`` [-] (a correlation gain)    ``clock_jump_min_gain``
+``correlation`` ``-1 <= x <= 1`` [-]                        ``inverted_min_corr``
+``energy``      ``0 <= x <= 10**9`` [Wh]                    ``energy_mismatch_min_wh``
 ==============  ==========================================  =====================
 
 Every kind also requires a finite number (no NaN, no infinity) that is not a boolean.
@@ -97,6 +99,8 @@ KINDS: dict[str, Kind] = {
         Kind("factor", 0.0, 1e6, low_open=True),
         Kind("steps", 0.0, 1e6),
         Kind("gain", 0.0, 2.0),
+        Kind("correlation", -1.0, 1.0),
+        Kind("energy", 0.0, 1e9, unit="Wh"),
     )
 }
 
