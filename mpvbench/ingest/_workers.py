@@ -117,10 +117,31 @@ def read_in_worker(fmt: str, path: Path, ctx: ReadContext, writer: PartWriter):
         message, status = str(exc), "no-system"
     except MpvbenchError as exc:
         message = str(exc)
-    except (OSError, EOFError, UnicodeError, ValueError, KeyError, TypeError) as exc:
-        message = f"{type(exc).__name__}: {exc}"
+    except RecursionError:
+        message = "nested too deeply to be read"
+    except Exception as exc:  # noqa: BLE001 - the per-file guard (see reader_failure)
+        message = reader_failure(exc, path.name)
     writer.remove()
     return status, message, []
+
+
+#: Exceptions that bad input is expected to raise somewhere in a reader (a file's failure in
+#: its own words); any other is a fault of the reader, reported as such.
+EXPECTED_READ_ERRORS = (OSError, EOFError, UnicodeError, ValueError, KeyError, TypeError)
+
+
+def reader_failure(exc: Exception, rel: str) -> str:
+    """The ``failed`` reason of a file whose reader raised ``exc`` (the per-file guard).
+
+    Whatever a reader raises ends as that file's fate, never as the end of the ingest: the
+    other files are still read. An exception that bad input is not expected to raise is logged
+    with its traceback (at debug level) and named as a reader fault.
+    """
+    text = f"{type(exc).__name__}: {exc}"[:300]
+    if isinstance(exc, EXPECTED_READ_ERRORS):
+        return text
+    log.debug("%s: the reader raised", rel, exc_info=exc)
+    return f"the reader failed on this file ({text}); please report it with the file"
 
 
 class WorkerDied(Exception):

@@ -23,6 +23,10 @@ Rules (also in the README):
   it. The store's lock keeps two writers from interleaving.
 * **Nothing lost.** Raw files are only read. Rejected rows keep their raw text and reason. A file
   that cannot be read at all is reported by name and reason; the others are still ingested.
+  Whatever a reader raises, in this process or a worker, becomes its file's ``failed`` fate with
+  the reason (the per-file guard, :func:`._workers.reader_failure`), never the end of the
+  ingest; rows a reader cannot parse (an overflowing epoch, a malformed stamp) are rejected
+  rows with their reason, not exceptions.
 
 The sequence, and where each step lives:
 
@@ -82,6 +86,7 @@ from mpvbench.ingest._workers import (
     WorkerPool,
     prefetch,
     read_chunks,
+    reader_failure,
 )
 from mpvbench.ingest._writer import (
     PartWriter,
@@ -388,10 +393,10 @@ class _Ingest:
             message, no_system = str(exc), True
         except MpvbenchError as exc:
             message = str(exc)
-        except (OSError, EOFError, UnicodeError, ValueError, KeyError, TypeError) as exc:
-            message = f"{type(exc).__name__}: {exc}"
         except RecursionError:
             message = "nested too deeply to be read"
+        except Exception as exc:  # noqa: BLE001 - the per-file guard (module docstring)
+            message = reader_failure(exc, rel)
         if message is not None:
             self.discard(state)
             report = FileReport(rel, fmt, "failed", message=message)

@@ -92,6 +92,11 @@ def to_float(
 EPOCH_UNITS = ((1e11, 1e9, "s"), (1e14, 1e6, "ms"), (1e17, 1e3, "us"))
 
 
+#: The largest epoch [ns] taken: a margin below 2**63 (2262-04-11), so that the rounding of the
+#: fraction cannot overflow either.
+_MAX_EPOCH_NS = 9.2e18
+
+
 def epoch_to_utc(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Unix epoch numbers in s, ms or us (told by magnitude, :data:`EPOCH_UNITS`) to UTC.
 
@@ -100,14 +105,17 @@ def epoch_to_utc(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ts : numpy.ndarray
         datetime64[ns] (UTC, naive form), NaT where bad.
     bad : numpy.ndarray
-        Mask of values that are not finite or too large for any of the units.
+        Mask of values that are not finite, too large for any of the units, or beyond the
+        range of nanosecond stamps (before 1678 or after 2261).
     """
     v = np.asarray(values, dtype=np.float64)
     mag = np.abs(v)
     factor = np.zeros(len(v), dtype=np.int64)
     for limit, f, _unit in reversed(EPOCH_UNITS):
         factor[mag < limit] = int(f)
-    ok = np.isfinite(v) & (factor > 0)
+    # nanoseconds must fit int64 (years 1678-2261): beyond, the product wraps around silently
+    with np.errstate(invalid="ignore", over="ignore"):
+        ok = np.isfinite(v) & (factor > 0) & (mag * factor < _MAX_EPOCH_NS)
     vv = np.where(ok, v, 0.0)
     whole = np.floor(vv)
     # integer part exactly, fraction rounded to the microsecond (the store's resolution; a
@@ -229,10 +237,7 @@ def parse_time_strings(
             )
         rest = ~has_offset & ~is_epoch & ~empty
         if rest.any():
-            parsed = pd.to_datetime(filled[rest], format="ISO8601", errors="coerce")
-            if getattr(parsed.dt, "tz", None) is not None:
-                parsed = parsed.dt.tz_convert("UTC").dt.tz_localize(None)
-            nv[rest] = parsed.to_numpy(dtype="datetime64[ns]")
+            nv[rest] = _naive_iso(filled[rest])
         aware = pd.Series(aw, index=index).dt.tz_localize("UTC")
         naive = pd.Series(nv, index=index)
         ok = (aware.notna() | naive.notna()).to_numpy()
@@ -245,6 +250,39 @@ def parse_time_strings(
         else:
             reasons[i] = f"field '{field}': '{raw[i]}' is not a time"
     return aware, naive, bad, reasons
+
+
+#: A time followed by a UTC offset that does not end the text (two stamps run together).
+_INNER_OFFSET_RE = r"\d\d:\d\d(?::\d\d(?:\.\d*)?)?(?:[zZ]|[+-]\d\d(?::?\d\d)?)."
+
+
+def _naive_iso(text: pd.Series) -> np.ndarray:
+    """ISO-8601 stamps without a trailing offset as datetime64[ns] wall-clock times, NaT where
+    one does not parse. Total: a text with an offset inside it (two cells run together, as
+    ``1900-01-01T00:00:00Z2024-03-31 10:45:00``) is not a time; pandas would read it as an
+    aware time, and every stamp after it in the batch as UTC too."""
+    import warnings
+
+    out = np.full(len(text), np.datetime64("NaT"), dtype="datetime64[ns]")
+    inner = text.str.contains(_INNER_OFFSET_RE, regex=True).fillna(False).to_numpy(dtype=bool)
+    take = ~inner
+    if not take.any():
+        return out
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pandas' FutureWarning about mixed time zones
+        parsed = pd.to_datetime(text[take], format="ISO8601", errors="coerce")
+        if isinstance(parsed.dtype, pd.DatetimeTZDtype):
+            values = parsed.dt.tz_convert("UTC").dt.tz_localize(None).to_numpy("datetime64[ns]")
+        elif parsed.dtype.kind == "M":
+            values = parsed.to_numpy(dtype="datetime64[ns]")
+        else:  # still mixed: one stamp at a time, naive ones only
+            values = np.full(len(parsed), np.datetime64("NaT"), dtype="datetime64[ns]")
+            for i, x in enumerate(text[take]):
+                one = pd.to_datetime(x, format="ISO8601", errors="coerce")
+                if isinstance(one, pd.Timestamp) and one.tzinfo is None:
+                    values[i] = one.to_datetime64()
+    out[take] = values
+    return out
 
 
 def field_of(variable_map: Mapping[str, Any], column: str) -> tuple[str, float]:

@@ -77,6 +77,9 @@ GEN1_VARIABLE_MAP = {
 
 #: Earliest plausible ``unixtime`` (2000-01-01T00:00:00Z) [s].
 MIN_PLAUSIBLE_UNIXTIME = 946_684_800
+#: Latest plausible ``unixtime`` and ``meters[0].timestamp`` (2100-01-01T00:00:00Z) [s]: a later
+#: one is a rejected row (a clock that far ahead is no clock; numbers beyond it overflow).
+MAX_PLAUSIBLE_UNIXTIME = 4_102_444_800
 #: The device interval of a Gen1 ``unixtime`` (whole seconds) [s].
 UNIXTIME_INTERVAL_S = 1.0
 #: The device interval of a Gen1 ``meters[0].timestamp`` (the minute of the last counter value)
@@ -192,10 +195,23 @@ def _gen1_chunks(path: Path, ctx: ReadContext) -> Iterator[Chunk]:
             if n
             else np.array([], dtype=np.float64)
         ).astype(np.float64)
-        use_utc = np.isfinite(unixtime) & (unixtime >= MIN_PLAUSIBLE_UNIXTIME)
-        use_local = ~use_utc & np.isfinite(local_epoch) & (local_epoch >= MIN_PLAUSIBLE_UNIXTIME)
+        with np.errstate(invalid="ignore"):
+            ahead = unixtime > MAX_PLAUSIBLE_UNIXTIME
+            local_ahead = local_epoch > MAX_PLAUSIBLE_UNIXTIME
+        b.fail(ahead, ["field 'unixtime': after 2100-01-01 (epoch out of range)"] * n)
         b.fail(
-            ~use_utc & ~use_local,
+            local_ahead & ~ahead,
+            ["field 'meters[0].timestamp': after 2100-01-01 (epoch out of range)"] * n,
+        )
+        use_utc = np.isfinite(unixtime) & (unixtime >= MIN_PLAUSIBLE_UNIXTIME) & ~ahead
+        use_local = (
+            ~use_utc
+            & np.isfinite(local_epoch)
+            & (local_epoch >= MIN_PLAUSIBLE_UNIXTIME)
+            & ~local_ahead
+        )
+        b.fail(
+            ~use_utc & ~use_local & ~ahead & ~local_ahead,
             ["fields 'unixtime' and 'meters[0].timestamp': missing or implausible"] * n,
         )
         aware = pd.Series(pd.NaT, index=pd.RangeIndex(n), dtype="datetime64[ns, UTC]")
