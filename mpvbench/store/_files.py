@@ -69,6 +69,34 @@ def store_entries(root: Path) -> list[str]:
         raise StoreError(f"{root}: cannot list the folder ({exc.strerror or exc})") from exc
 
 
+def holds_no_file(path: Path) -> bool:
+    """Whether ``path`` is a folder (not a link) whose tree holds folders only: no file, no
+    link, nothing else (an empty store skeleton)."""
+    if path.is_symlink() or not path.is_dir():
+        return False
+    try:
+        for folder, dirs, files in os.walk(path, followlinks=False):
+            if files or any(os.path.islink(os.path.join(folder, d)) for d in dirs):
+                return False
+    except OSError:
+        return False
+    return True
+
+
+def remove_skeleton(root: Path) -> None:
+    """Remove the store's top-level folders (tables and journals) that hold no file: what a
+    first transaction that committed nothing leaves behind."""
+    for name in (*TABLE_DIRS, JOURNAL_DIR):
+        base = root / name
+        if not holds_no_file(base):
+            continue
+        for folder, _dirs, _files in sorted(os.walk(base), key=lambda w: -len(w[0])):
+            try:
+                os.rmdir(folder)
+            except OSError:
+                pass
+
+
 def _valid_rel(rel: Any, table: str) -> bool:
     if not isinstance(rel, str) or not rel:
         return False
@@ -119,6 +147,8 @@ def read_manifest(root: Path) -> dict[str, Any]:
         journals = root / JOURNAL_DIR
         if found and journals.is_dir() and any(journals.glob("*.json")):
             return empty_manifest()  # the first transaction was interrupted: nothing committed
+        if found and all(holds_no_file(root / name) for name in found):
+            return empty_manifest()  # an empty skeleton (a first transaction that failed)
         if found:
             raise StoreError(
                 f"{root}: {MANIFEST} is missing but the folder holds {', '.join(found)}; it is "

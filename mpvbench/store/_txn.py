@@ -50,6 +50,7 @@ from mpvbench.store._files import (
     fsync_path,
     read_manifest,
     recorded_digests,
+    remove_skeleton,
     table_files,
     write_json_atomic,
     write_manifest,
@@ -493,3 +494,5 @@ class Transaction:
         self._replace.clear()
         _remove_empty_dirs(self.root)
         (self.root / JOURNAL_DIR / f"{self.id}.json").unlink(missing_ok=True)
+        if not (self.root / MANIFEST).exists():  # nothing was ever committed: no half-store
+            remove_skeleton(self.root)
