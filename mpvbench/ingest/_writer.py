@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from mpvbench import _schema
@@ -221,6 +222,7 @@ class PartWriter:
         self.digests: dict[str, FileDigest] = {}  # rel -> its size and sha256, once closed
         self.counts: dict[str, int] = {}
         self.written: list[str] = []
+        self.last_ts: dict[str, int] = {}  # rel -> latest stamp written [us]
         # Parquet encoding runs in one writer thread (it releases the GIL), in submission order,
         # while the caller parses and de-duplicates the next chunks.
         self._thread: concurrent.futures.ThreadPoolExecutor | None = None
@@ -267,6 +269,7 @@ class PartWriter:
         cols = info.pop("cols")
         codes, uniques = info.pop("sid_codes"), info.pop("sid_uniques")
         info["parts"] = []
+        info["unsorted"] = []  # files whose rows this chunk put out of time order
         if cols is None:
             return info
         ts = cols["ts"]
@@ -287,6 +290,8 @@ class PartWriter:
         for sid, year, rows in groups:
             part_cols = cols if rows is None else {k: v[rows] for k, v in cols.items()}
             rel, offset = self._write(sid, year, part_cols)
+            if self._out_of_order(rel, part_cols["ts"]):
+                info["unsorted"].append(rel)
             info["parts"].append(
                 {
                     "sid": sid,
@@ -334,6 +339,17 @@ class PartWriter:
         offset = self.counts[rel]
         self.counts[rel] += n
         return rel, offset
+
+    def _out_of_order(self, rel: str, ts: np.ndarray) -> bool:
+        """Whether ``ts``, just appended to ``rel``, steps back in time (within itself or from
+        the file's rows before it); equal stamps are de-duplication's to decide."""
+        prev = self.last_ts.get(rel)
+        back = bool(len(ts) > 1 and (ts[1:] < ts[:-1]).any())
+        back |= prev is not None and bool(ts.min() < prev)
+        if len(ts):
+            top = int(ts.max())
+            self.last_ts[rel] = top if prev is None else max(prev, top)
+        return back
 
     def close(self) -> list[str]:
         """Finish every file; return the files written (relative to the store). Their sizes
@@ -397,6 +413,27 @@ def drop_rows(
         return sink.digest
     path.unlink()
     return None
+
+
+def sort_rows(root: Path, rel: str) -> FileDigest:
+    """Rewrite one readings file with its rows in time order (stable: rows of one stamp keep
+    their file order); return the rewritten file's size and sha256.
+
+    A raw file may hold its rows out of time order (a release whose rows were rotated, a log
+    appended by two loggers); the store holds each file's rows in time order, which its schema
+    requires (``ts_increasing_per_system_id``). Called after :func:`drop_rows`, so that every
+    stamp is unique.
+    """
+    path = root / rel
+    table = pq.read_table(path, schema=WRITE_SCHEMA)
+    order = pc.sort_indices(table, sort_keys=[("ts", "ascending")])
+    sink = HashingSink(path.with_name(path.name + ".tmp"))
+    try:
+        pq.write_table(table.take(order), sink.output_stream(), **READINGS_PARQUET_OPTIONS)
+    finally:
+        sink.close()
+    os.replace(sink.path, path)
+    return sink.digest
 
 
 def quarantine_table(

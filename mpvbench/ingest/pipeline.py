@@ -12,7 +12,8 @@ Rules (also in the README):
   to the ingested folder, then rows in file order. A later row with the same key and the same
   values (``p_w``, ``e_wh``, ``temp_c``, ``interval_s``) is an *exact duplicate*: counted and
   recorded in the ``duplicates`` table. A later row with the same key and different values is
-  quarantined with the reason "conflicting reading".
+  quarantined with the reason "conflicting reading". Rows out of time order are no conflict:
+  each readings file is stored in time order (``sort_rows``), as the store's schema requires.
 * **Accounting.** For every file: rows read = accepted + quarantined + exact duplicates +
   skipped (rows a reader recognises as not-data, e.g. Tasmota ``STATE`` messages).
 * **Every file has a fate.** Each file under the ingested path ends as ``ingested``,
@@ -94,6 +95,7 @@ from mpvbench.ingest._writer import (
     drop_rows,
     duplicates_table,
     quarantine_table,
+    sort_rows,
 )
 from mpvbench.ingest._writer import StoreWriteError as StoreWriteError
 from mpvbench.ingest.readers._lines import raw_lines
@@ -121,6 +123,7 @@ class _FileState:
     part_writer: PartWriter | None = None
     written: list[str] = field(default_factory=list)
     digests: dict[str, FileDigest] = field(default_factory=dict)  # written file -> its digest
+    unsorted: set[str] = field(default_factory=set)  # written files with rows out of time order
     rejects: list[pd.DataFrame] = field(default_factory=list)
 
     @classmethod
@@ -449,6 +452,7 @@ class _Ingest:
             report.rows_quarantined += len(info["rejects"])
         for part in info["parts"]:
             state.keys.add(self.indexes, part)
+        state.unsorted.update(info.get("unsorted", ()))
 
     def discard(self, state: _FileState) -> None:
         """Forget a file's partial results (its part files, its keys in the indexes)."""
@@ -460,6 +464,7 @@ class _Ingest:
             path.unlink(missing_ok=True)  # also files a dead worker left behind
         state.written = []
         state.digests = {}
+        state.unsorted = set()
         self.indexes.drop(state.index)
 
     def finish_file(self, state: _FileState) -> None:
@@ -480,6 +485,8 @@ class _Ingest:
             else:
                 state.digests[rel] = digest
         for rel in state.written:
+            if rel in state.unsorted:  # rows out of time order: stored in time order
+                state.digests[rel] = sort_rows(self.root_store, rel)
             self.tx.add_file("readings", rel, digest=state.digests.get(rel))
         self.new_readings.extend(state.written)
         self.indexes.evict()

@@ -933,7 +933,8 @@ def clock_jump(
     data continue where they were.
 
     A logger gap that simply resumes (on the hour or not) is no clock jump: its stamps are
-    right. A forward jump is confirmed only by evidence that the data continued through it:
+    right. Nor is a step back by more than :data:`CLOCK_JUMP_MAX_S`: that is rows out of time
+    order in the file (a rotated release), which the store keeps in time order. A forward jump is confirmed only by evidence that the data continued through it:
 
     - the energy counter: across the jump it advanced by less than
       :data:`CLOCK_JUMP_COUNTER_MAX_SHARE` of the energy the stamps' gap would hold at the
@@ -987,8 +988,11 @@ def clock_jump(
         same_file[1:] = ff[1:] == ff[:-1]
     same_file[0] = False
     dtf = np.diff(tf, prepend=np.nan)
-    # backward steps in file order: flag until the clock passes the stamp before the step
-    for k in np.flatnonzero(same_file & (dtf < -0.5 * step)):
+    # backward steps in file order: flag until the clock passes the stamp before the step; a
+    # step back by more than a jumped segment lasts is rows out of order (a rotated release,
+    # logs joined), not a clock: the store holds them in time order
+    back = same_file & (dtf < -0.5 * step) & (dtf >= -(th.clock_jump_max_s + tol))
+    for k in np.flatnonzero(back):
         resume = tf[k - 1]
         m = k
         while m < n and same_file[m] and tf[m] <= resume:
