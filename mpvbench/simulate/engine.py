@@ -54,7 +54,12 @@ __all__ = [
 BACKEND = {"algorithm": "nr", "lightsim2grid": False, "numba": True}
 
 _CHUNK_STEPS = 4096  # steps per chunk of the batched engine (bounds temporaries of branch results)
-_RUNPP_Q_TOL_REL = 1e-9  # outer Q(V) loop of the runpp engine stops at |q - f(v)| < 1e-9 s
+_RUNPP_Q_TOL_REL = 1e-9  # outer Q(V) loop of the runpp engine stops at |q - f(v)| < 1e-9 s ...
+#: ... plus the curve's steepest slope times the resolution of Newton-Raphson's voltages [pu]:
+#: runpp stops at a power mismatch of tol_mva (1e-10 MVA), which leaves the voltages uncertain by
+#: about as much in pu on LV grids; on a steep droop (5 mV) that alone moves f(v) by more than
+#: 1e-9 s, and the outer loop would wait for a precision the inner solution does not have
+_RUNPP_V_RES_PU = 1e-10
 _RUNPP_MAX_OUTER = 200
 
 
@@ -574,6 +579,9 @@ def _solve_runpp(net, inj, inv, qcfg, scenario_id, tol_mva, max_iter) -> PowerFl
     k_mat = np.zeros((len(inv.element), len(inv.element)))
     qv_points = (qcfg.v1_pu, qcfg.v2_pu, qcfg.v3_pu, qcfg.v4_pu)
     q_tol = _RUNPP_Q_TOL_REL * inv.sn_mva
+    if qcfg.mode == "qv":
+        narrowest = min(qcfg.v2_pu - qcfg.v1_pu, qcfg.v4_pu - qcfg.v3_pu)
+        q_tol = q_tol + inv.q_max_mvar / narrowest * _RUNPP_V_RES_PU
     if qcfg.mode == "qv" and len(inv.element):
         # voltage sensitivity of the inverters' buses to their q (only to speed up the outer loop;
         # convergence is judged on runpp's voltages alone)

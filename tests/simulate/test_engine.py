@@ -198,6 +198,10 @@ def test_qv_matches_pandapower_dercontroller():
 
     code = "1-LV-rural1--1-sw"
     net0, prof = simbench_case(code)
+    # the tap at -2 instead of SimBench's +1 lifts the feeder by three steps (7.5 %), so that the
+    # inverters leave Q(V)'s dead band on these steps
+    net0 = copy.deepcopy(net0)
+    net0.trafo["tap_pos"] = -2.0
     steps = [96 * 170 + 48, 96 * 171 + 50, 96 * 172 + 46]
     inj = Injections(
         load_p_mw=prof[("load", "p_mw")].to_numpy()[steps],
