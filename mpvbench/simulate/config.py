@@ -36,6 +36,7 @@ Optional fields that default to a number (``bes.soc_init``) are unset with the s
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import types
@@ -155,7 +156,10 @@ class ScenarioConfig:
     # tap position of the grid's MV/LV transformer(s); None keeps the grid's own (SimBench's
     # tap_pos, e.g. +1 on 1-LV-rural1); must lie in the transformer's tap_min..tap_max
     trafo_tap_pos: int | None = None
-    start: str = "2016-06-01"  # first step (SimBench year 2016), UTC
+    # first step: a date or time stamp; naive = Europe/Berlin wall clock. Inside SimBench's 2016
+    # steps take their own SimBench step; other dates (a store's 2024) are mapped onto 2016 by the
+    # calendar rule of mpvbench.simulate.grids.study_steps (same weekday, same wall-clock time)
+    start: str = "2016-06-01"
     n_steps: int = 96
     step_minutes: int = 15
     beta: float = 1.0  # MPV concentration: share of load buses given one MPV
@@ -600,8 +604,14 @@ def _coerce(value: Any, tp: Any, path: str, errors: list[str]) -> Any:
     return value  # pragma: no cover - every annotation used above is handled
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """``typing.get_type_hints`` of a config class (evaluated once: it parses the annotations)."""
+    return typing.get_type_hints(cls)
+
+
 def _coerce_fields(obj: Any) -> None:
-    hints = typing.get_type_hints(type(obj))
+    hints = _type_hints(type(obj))
     errors: list[str] = []
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
@@ -693,17 +703,7 @@ def _check_scenario(s: ScenarioConfig) -> list[str]:
         errors.append("scenario_id: must be a non-empty string")
     if not s.grid:
         errors.append("grid: must be a SimBench code or a pandapower JSON file")
-    ts = None
-    try:
-        import pandas as pd
-
-        ts = pd.Timestamp(s.start)
-        if ts is pd.NaT:
-            raise ValueError
-    except (ValueError, TypeError, OverflowError):
-        errors.append(f"start: must be a date or timestamp such as '2016-06-01', got {s.start!r}")
-        ts = None
-    from mpvbench.simulate.grids import N_PROFILE_STEPS
+    from mpvbench.simulate.grids import N_PROFILE_STEPS, study_stamps
 
     if s.n_steps < 1:
         errors.append(f"n_steps: must be >= 1, got {s.n_steps}")
@@ -711,11 +711,9 @@ def _check_scenario(s: ScenarioConfig) -> list[str]:
         errors.append(
             f"n_steps: at most {N_PROFILE_STEPS} (the SimBench profile year), got {s.n_steps}"
         )
-    elif ts is not None:
-        from mpvbench.simulate.grids import step_index
-
+    else:
         try:
-            step_index(ts, n_steps=s.n_steps)
+            study_stamps(s.start, n_steps=s.n_steps)
         except ConfigError as exc:
             errors.append(f"start: {exc}")
     if s.step_minutes != 15:
@@ -739,7 +737,7 @@ def _field_type(key: str) -> Any:
     cls: Any = ScenarioConfig
     parts = key.split(".")
     for i, part in enumerate(parts):
-        hints = typing.get_type_hints(cls)
+        hints = _type_hints(cls)
         if part not in hints:
             known = ", ".join(sorted(hints))
             raise ConfigError(f"unknown field {'.'.join(parts[: i + 1])!r} (known: {known})")

@@ -623,7 +623,13 @@ def build_pide_scenario(config, *, store: Any = None):
             profile=[profile_of_bus.get(int(b)) for b in sites["bus"]],
         )
     zones = pide_zones(net)
-    start = step_index(config.start, n_steps=config.n_steps)
+    try:
+        start = step_index(config.start, n_steps=config.n_steps)
+    except ConfigError as exc:
+        raise ConfigError(
+            f"conventions='pide' runs in SimBench's year 2016 (the authors' code indexes SimBench "
+            f"steps; a study on other dates needs conventions='mpvbench'): {exc}"
+        ) from None
     window = slice(start, start + config.n_steps)
     year = _year_profiles(net)
     timestamps = year["timestamps"][window]

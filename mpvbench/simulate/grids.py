@@ -63,6 +63,11 @@ __all__ = [
     "is_simbench_code",
     "profile_timestamps",
     "step_index",
+    "LOCAL_TZ",
+    "parse_start",
+    "study_steps",
+    "study_stamps",
+    "in_simbench_year",
     "grid_profiles",
 ]
 
@@ -84,7 +89,10 @@ STEP_MINUTES = 15
 #: Number of steps of a SimBench profile (the year 2016, 366 days).
 N_PROFILE_STEPS = 35_136
 
-_LOCAL_TZ = "Europe/Berlin"
+#: first and last year a study may start in
+STUDY_YEARS = (1900, 2200)
+#: the zone of SimBench's profile labels and of naive study start times (:func:`parse_start`)
+LOCAL_TZ = "Europe/Berlin"
 
 
 def is_simbench_code(name: str) -> bool:
@@ -347,6 +355,13 @@ def copy_net(net: pandapowerNet) -> pandapowerNet:
     return new
 
 
+@functools.cache
+def _regular_profile_timestamps() -> pd.DatetimeIndex:
+    return pd.date_range(
+        "2015-12-31 23:00", periods=N_PROFILE_STEPS, freq=f"{STEP_MINUTES}min", tz="UTC"
+    )
+
+
 def profile_timestamps(time_labels: pd.Series | None = None) -> pd.DatetimeIndex:
     """UTC interval-start stamps of the SimBench profile steps.
 
@@ -363,54 +378,221 @@ def profile_timestamps(time_labels: pd.Series | None = None) -> pd.DatetimeIndex
         tz-aware UTC stamps, 15 minutes apart.
     """
     if time_labels is None:
-        return pd.date_range(
-            "2015-12-31 23:00", periods=N_PROFILE_STEPS, freq=f"{STEP_MINUTES}min", tz="UTC"
-        )
+        return _regular_profile_timestamps()
     local = pd.DatetimeIndex(pd.to_datetime(pd.Series(time_labels), format="%d.%m.%Y %H:%M"))
-    utc = local.tz_localize(_LOCAL_TZ, ambiguous="infer").tz_convert("UTC")
+    utc = local.tz_localize(LOCAL_TZ, ambiguous="infer").tz_convert("UTC")
     return pd.DatetimeIndex(utc, name=None)
 
 
-def step_index(start: str | pd.Timestamp, *, n_steps: int) -> int:
-    """Index of the SimBench profile step that starts at ``start``.
+def parse_start(start: str | pd.Timestamp) -> pd.Timestamp:
+    """The first step of a study as a UTC stamp.
+
+    A ``start`` with a zone or offset (``"2024-06-11T00:00+02:00"``, ``"...Z"``) is taken as given.
+    A naive one (``"2024-06-11"``, ``"2016-07-25 06:00"``) is local wall-clock time of
+    :data:`LOCAL_TZ` (Europe/Berlin: SimBench's profile labels, the BES charging windows and the
+    report's time axes use that zone); a naive time that the clock skips (the spring DST hour) or
+    repeats (the autumn hour) is refused, with the offsets to write instead.
+
+    Raises
+    ------
+    ConfigError
+        ``start`` is not a time stamp, is ambiguous or does not exist in :data:`LOCAL_TZ`, or lies
+        beyond pandas' range of years.
+    """
+    try:
+        ts = pd.Timestamp(start)
+        if ts is pd.NaT:
+            raise ValueError
+    except (ValueError, TypeError, OverflowError):
+        raise ConfigError(
+            f"start {start!r} is not a date or time stamp (e.g. '2024-06-11' or "
+            "'2024-06-11T00:00+02:00')"
+        ) from None
+    if ts.tzinfo is not None:
+        return ts.tz_convert("UTC")
+    try:
+        return ts.tz_localize(LOCAL_TZ, ambiguous="raise", nonexistent="raise").tz_convert("UTC")
+    except Exception as exc:  # pytz/zoneinfo raise AmbiguousTimeError / NonExistentTimeError
+        if "Ambiguous" in type(exc).__name__ or "ambiguous" in str(exc).lower():
+            summer = ts.tz_localize(LOCAL_TZ, ambiguous=True).isoformat()
+            winter = ts.tz_localize(LOCAL_TZ, ambiguous=False).isoformat()
+            raise ConfigError(
+                f"start {start!r} occurs twice in {LOCAL_TZ} (the autumn clock change): write "
+                f"{summer!r} or {winter!r}"
+            ) from None
+        raise ConfigError(
+            f"start {start!r} does not exist in {LOCAL_TZ} (the spring clock change skips it): "
+            "give a time with its offset"
+        ) from None
+
+
+def study_stamps(start: str | pd.Timestamp, *, n_steps: int) -> pd.DatetimeIndex:
+    """The UTC interval starts of a study's ``n_steps`` steps from ``start`` (checked, cheap).
+
+    Raises
+    ------
+    ConfigError
+        ``start`` is invalid (:func:`parse_start`) or off the 15-minute grid, ``n_steps`` outside
+        1 .. :data:`N_PROFILE_STEPS`, or the window beyond pandas' range of years.
+    """
+    ts = parse_start(start)
+    if not STUDY_YEARS[0] <= ts.year <= STUDY_YEARS[1]:
+        raise ConfigError(
+            f"start {start!r} lies outside the years {STUDY_YEARS[0]}-{STUDY_YEARS[1]} a study "
+            "can run in (SimBench's profile year is 2016)"
+        )
+    if n_steps < 1 or n_steps > N_PROFILE_STEPS:
+        raise ConfigError(f"n_steps must be in 1..{N_PROFILE_STEPS}, got {n_steps}")
+    if ts != ts.floor(f"{STEP_MINUTES}min"):
+        raise ConfigError(f"start {start!r} is not on the {STEP_MINUTES}-minute grid")
+    try:
+        return pd.date_range(ts, periods=n_steps, freq=f"{STEP_MINUTES}min")
+    except (ValueError, OverflowError):
+        raise ConfigError(f"start {start!r} with n_steps={n_steps} leaves pandas' range") from None
+
+
+def in_simbench_year(stamps: pd.DatetimeIndex) -> bool:
+    """True if the steps lie on SimBench's own 2016 steps (the profile year), else False."""
+    year = profile_timestamps()
+    return bool(len(stamps)) and stamps[0] >= year[0] and stamps[-1] <= year[-1]
+
+
+def study_steps(start: str | pd.Timestamp, *, n_steps: int) -> tuple[pd.DatetimeIndex, np.ndarray]:
+    """The UTC stamps of a study's steps and the SimBench profile step each one takes.
+
+    Inside SimBench's profile year (2016) a step takes its own SimBench step. Any other window (a
+    store's real 2024 dates, a user's June) is mapped onto the year by the calendar rule below:
+    MPV power from a store then comes at the real stamps, while SimBench's loads, PV and storage
+    profiles come from the 2016 step chosen here.
+
+    Calendar rule (documented in docs/conventions.md): each step's local date and wall-clock time
+    in :data:`LOCAL_TZ` are taken; the source day is the 2016 date with the same month and day,
+    moved to the nearest day with the same weekday (at most 3 days; staying inside 2016), so that
+    weekday and weekend routines and the season are kept; the source step is the SimBench step
+    labelled with that day and the same wall-clock time. Where that label does not exist (source
+    day 27 March 2016, 02:00-02:59, skipped by the clock) the label one hour later is taken; where
+    it exists twice (30 October 2016, 02:00-02:59) the first (summer time) is taken for a step in
+    summer time and the second for one in winter time. Public holidays are not moved.
 
     Parameters
     ----------
     start : str or Timestamp
-        First step; a naive value is read as UTC.
+        First step (see :func:`parse_start`); it must lie on the 15-minute grid.
     n_steps : int
-        Number of steps wanted from there; the window must lie inside the profile year.
+        Number of steps (1 .. :data:`N_PROFILE_STEPS`).
+
+    Returns
+    -------
+    stamps : DatetimeIndex
+        UTC interval starts of the steps, 15 minutes apart.
+    steps : ndarray of int
+        Index of the SimBench profile step of each step.
+
+    Raises
+    ------
+    ConfigError
+        ``start`` is not a valid time on the 15-minute grid, or ``n_steps`` is out of range.
+    """
+    stamps = study_stamps(start, n_steps=n_steps)
+    return stamps, _source_steps(stamps[0], n_steps)
+
+
+@functools.lru_cache(maxsize=32)
+def _source_steps(first_utc: pd.Timestamp, n_steps: int) -> np.ndarray:
+    """The SimBench step of each of ``n_steps`` steps from ``first_utc`` (read-only, cached: the
+    scenarios of a study share their window)."""
+    stamps = pd.date_range(first_utc, periods=n_steps, freq=f"{STEP_MINUTES}min")
+    year = profile_timestamps()
+    if in_simbench_year(stamps):
+        first = int((stamps[0] - year[0]) / pd.Timedelta(minutes=STEP_MINUTES))
+        steps = np.arange(first, first + n_steps, dtype=np.int64)
+    else:
+        steps = _calendar_source_steps(stamps)
+    steps.flags.writeable = False
+    return steps
+
+
+@functools.cache
+def _simbench_label_tables() -> tuple[np.ndarray, np.ndarray]:
+    """(366, 96) tables: the first and the last SimBench step labelled with day d of 2016 and
+    quarter-hour q of the local wall clock; -1 where the clock skips the label."""
+    local = profile_timestamps().tz_convert(LOCAL_TZ)
+    day = np.asarray(local.dayofyear - 1)
+    quarter = np.asarray((local.hour * 60 + local.minute) // STEP_MINUTES)
+    key = day * 96 + quarter
+    n = len(key)
+    keys, first_at = np.unique(key, return_index=True)  # first occurrence of every label
+    keys_rev, last_rev = np.unique(key[::-1], return_index=True)
+    first = np.full(366 * 96, -1, dtype=np.int64)
+    last = np.full(366 * 96, -1, dtype=np.int64)
+    first[keys] = first_at
+    last[keys_rev] = n - 1 - last_rev
+    first, last = first.reshape(366, 96), last.reshape(366, 96)
+    first.flags.writeable = last.flags.writeable = False
+    return first, last
+
+
+def _calendar_source_steps(stamps: pd.DatetimeIndex) -> np.ndarray:
+    import datetime as dt
+
+    local = stamps.tz_convert(LOCAL_TZ)
+    first, last = _simbench_label_tables()
+    year_first = dt.date(2016, 1, 1).toordinal()
+    days = pd.DatetimeIndex(local.normalize().tz_localize(None))
+    unique = days.unique()
+    src_of = {}
+    for d in unique:
+        same = dt.date(2016, d.month, d.day)  # 2016 is a leap year: 29 February exists
+        shift = (d.weekday() - same.weekday() + 3) % 7 - 3  # -3 .. +3 days, same weekday
+        src = same.toordinal() + shift - year_first
+        src_of[d] = src + 7 if src < 0 else (src - 7 if src > 365 else src)
+    src_day = np.asarray(days.map(src_of), dtype=np.int64)
+    quarter = np.asarray((local.hour * 60 + local.minute) // STEP_MINUTES, dtype=np.int64)
+    # summer time: the local offset above Europe/Berlin's standard +01:00
+    offset = local.tz_localize(None) - stamps.tz_convert("UTC").tz_localize(None)
+    summer = np.asarray(offset > pd.Timedelta(hours=1))
+    out = np.where(summer, first[src_day, quarter], last[src_day, quarter])
+    skipped = out < 0  # the clock skips this label on the source day: one hour later
+    if skipped.any():
+        later = quarter[skipped] + 60 // STEP_MINUTES
+        out[skipped] = first[src_day[skipped], later]
+    return out
+
+
+def step_index(start: str | pd.Timestamp, *, n_steps: int) -> int:
+    """Index of the SimBench profile step that starts at ``start`` (inside the profile year).
+
+    Parameters
+    ----------
+    start : str or Timestamp
+        First step (:func:`parse_start`: a naive value is Europe/Berlin wall-clock time).
+    n_steps : int
+        Number of steps wanted from there; the window must lie inside the profile year (see
+        :func:`study_steps` for windows on other dates).
 
     Raises
     ------
     ConfigError
         If ``start`` is not on the 15-minute grid or the window leaves the profile year.
     """
-    stamps = profile_timestamps()
-    first, last = stamps[0], stamps[-1]
-    try:
-        ts = pd.Timestamp(start)
-        ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
-        offset = (ts - first) / pd.Timedelta(minutes=STEP_MINUTES)
-    except (ValueError, OverflowError):  # e.g. year 9999: beyond pandas' nanosecond range
+    stamps, steps = study_steps(start, n_steps=n_steps)
+    if not in_simbench_year(stamps):
+        year = profile_timestamps()
         raise ConfigError(
-            f"start {start!r} leaves the SimBench profile year ({first} .. {last} UTC)"
-        ) from None
-    if offset != np.floor(offset):
-        raise ConfigError(f"start {start!r} is not on the {STEP_MINUTES}-minute grid of SimBench")
-    idx = int(offset)
-    if n_steps < 1:
-        raise ConfigError(f"n_steps must be at least 1, got {n_steps}")
-    if idx < 0 or idx + n_steps > N_PROFILE_STEPS:
-        raise ConfigError(
-            f"window start={ts} with n_steps={n_steps} leaves the SimBench profile year "
-            f"({first} .. {last} UTC)"
+            f"window start={stamps[0]} with n_steps={n_steps} leaves the SimBench profile year "
+            f"({year[0]} .. {year[-1]} UTC)"
         )
-    return idx
+    return int(steps[0])
 
 
-def grid_profiles(net: pandapowerNet, *, start_step: int, n_steps: int) -> dict:
-    """Absolute SimBench profiles of a window of steps.
+def grid_profiles(
+    net: pandapowerNet,
+    *,
+    start_step: int | None = None,
+    n_steps: int | None = None,
+    steps: np.ndarray | None = None,
+) -> dict:
+    """Absolute SimBench profiles of a window of steps, or of the steps given.
 
     Parameters
     ----------
@@ -420,11 +602,14 @@ def grid_profiles(net: pandapowerNet, *, start_step: int, n_steps: int) -> dict:
         Index of the first step (see :func:`step_index`).
     n_steps : int
         Number of steps.
+    steps : array of int, optional
+        Instead of ``start_step`` and ``n_steps``: the profile step of every simulated step (e.g.
+        from :func:`study_steps`), in any order, repeats allowed.
 
     Returns
     -------
     dict
-        ``timestamps`` (DatetimeIndex, UTC, interval start), ``load_p_mw``, ``load_q_mvar``
+        ``timestamps`` (DatetimeIndex, UTC, interval start of the SimBench steps), ``load_p_mw``, ``load_q_mvar``
         (T, n_load), ``sgen_p_mw`` (T, n_sgen) and ``storage_p_mw`` (T, n_storage) [MW/MVAr] as
         float arrays with columns in ``net.<table>.index`` order (``simbench.get_absolute_values``,
         profile times the element's ``p_mw``/``q_mvar``; ``scaling`` is not applied). Elements
@@ -442,10 +627,19 @@ def grid_profiles(net: pandapowerNet, *, start_step: int, n_steps: int) -> dict:
             "saved from a SimBench net"
         )
     n_total = len(profiles["load"])
-    if start_step < 0 or n_steps < 1 or start_step + n_steps > n_total:
-        raise ConfigError(
-            f"profile window {start_step}..{start_step + n_steps} outside the {n_total} steps"
-        )
+    if steps is None:
+        if start_step is None or n_steps is None:
+            raise ConfigError("grid_profiles needs start_step and n_steps, or steps")
+        if start_step < 0 or n_steps < 1 or start_step + n_steps > n_total:
+            raise ConfigError(
+                f"profile window {start_step}..{start_step + n_steps} outside the {n_total} steps"
+            )
+        window: slice | np.ndarray = slice(start_step, start_step + n_steps)
+    else:
+        window = np.asarray(steps, dtype=np.int64)
+        n_steps = len(window)
+        if n_steps < 1 or window.min() < 0 or window.max() >= n_total:
+            raise ConfigError(f"profile steps outside the {n_total} steps of the grid's profiles")
     import simbench
 
     # simbench refuses elements without a profile (e.g. added MPVs): hand it only those with one
@@ -453,8 +647,8 @@ def grid_profiles(net: pandapowerNet, *, start_step: int, n_steps: int) -> dict:
     for element in ("load", "sgen", "gen", "storage"):
         if element in net and "profile" in net[element]:
             sub[element] = net[element][net[element]["profile"].notna()]
-    window = slice(start_step, start_step + n_steps)
-    sub["profiles"] = {k: v.iloc[window] for k, v in profiles.items()}  # only the window
+    # only the window, renumbered: steps may repeat (a 25-hour day mapped onto a 24-hour one)
+    sub["profiles"] = {k: v.iloc[window].reset_index(drop=True) for k, v in profiles.items()}
     absolute = simbench.get_absolute_values(sub, profiles_instead_of_study_cases=True)
 
     def table(element: str, column: str) -> np.ndarray:

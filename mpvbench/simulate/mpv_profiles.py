@@ -18,11 +18,13 @@ From a store (:func:`store_per_wp_profiles`)
     Each system's power is divided by its ``dc_power_w`` (``store.systems()``); systems without a
     positive ``dc_power_w`` are skipped.
 
-    Mapping onto the simulated steps: a simulated step takes the store's value at the same UTC
-    month, day, hour and minute (the sun's position over Germany is then about the same); when the
-    store spans several years, the earliest year with a usable value wins. Steps with no usable
-    value (outside the measured season, 29 February, gaps) are NaN here and are filled from the
-    zone's SimBench fallback profile by :func:`fill_missing`, which counts them.
+    Mapping onto the simulated steps: in a study on the store's own dates (a ``start`` outside
+    SimBench's 2016, :func:`mpvbench.simulate.grids.study_steps`) a step takes the store's value
+    at exactly its UTC stamp. In a study in SimBench's year a step takes the store's value at the
+    same UTC month, day, hour and minute (the sun's position over Germany is then about the same);
+    when the store spans several years, the earliest year with a usable value wins. Steps with no
+    usable value (outside the measured period, 29 February, gaps) are NaN here and are filled from
+    the zone's SimBench fallback profile by :func:`fill_missing`, which counts them.
 
 From SimBench (:func:`simbench_per_wp_profiles`)
     The ``PV*`` columns of ``net.profiles["renewables"]``. SimBench scales them by the sgen's
@@ -73,8 +75,14 @@ def mpv_power_w(per_wp: np.ndarray, *, gamma1_w: float, gamma2_wp: float) -> np.
     return np.clip(np.asarray(per_wp, dtype=float) * gamma2_wp, 0.0, gamma1_w)
 
 
-def simbench_per_wp_profiles(net, *, start_step: int, n_steps: int) -> pd.DataFrame:
-    """SimBench PV profiles of a window as per-Wp profiles [W/Wp].
+def simbench_per_wp_profiles(
+    net,
+    *,
+    start_step: int | None = None,
+    n_steps: int | None = None,
+    steps: np.ndarray | None = None,
+) -> pd.DataFrame:
+    """SimBench PV profiles of a window (or of the SimBench steps ``steps``) as per-Wp profiles [W/Wp].
 
     Returns
     -------
@@ -95,7 +103,10 @@ def simbench_per_wp_profiles(net, *, start_step: int, n_steps: int) -> pd.DataFr
             "the grid has no SimBench PV profiles (net.profiles['renewables'] PV*) to fall back "
             "on for MPVs: give a store with MPV data (profile_source='store')"
         )
-    window = ren[cols].iloc[start_step : start_step + n_steps].to_numpy(dtype=float)
+    if steps is None:
+        window = ren[cols].iloc[start_step : start_step + n_steps].to_numpy(dtype=float)
+    else:
+        window = ren[cols].to_numpy(dtype=float)[np.asarray(steps, dtype=np.int64)]
     return pd.DataFrame(window, columns=cols)
 
 
@@ -103,6 +114,11 @@ def _step_keys(ts: pd.DatetimeIndex) -> np.ndarray:
     """Integer key month-day-hour-minute of UTC stamps (MMDDhhmm)."""
     ts = pd.DatetimeIndex(ts).tz_convert("UTC")
     return ((ts.month * 100 + ts.day) * 100 + ts.hour) * 100 + ts.minute
+
+
+def _exact_keys(ts: pd.DatetimeIndex) -> np.ndarray:
+    """Integer key of UTC stamps: nanoseconds since the epoch."""
+    return pd.DatetimeIndex(ts).tz_convert("UTC").as_unit("ns").asi8
 
 
 def _as_utc(ts: pd.Series) -> pd.Series:
@@ -130,7 +146,9 @@ def _profiles_from_store(store) -> pd.DataFrame:
     )
 
 
-def store_per_wp_profiles(store, timestamps: pd.DatetimeIndex) -> pd.DataFrame:
+def store_per_wp_profiles(
+    store, timestamps: pd.DatetimeIndex, *, exact: bool = False
+) -> pd.DataFrame:
     """Per-Wp profiles [W/Wp] of every usable store system on the simulated steps.
 
     Parameters
@@ -139,6 +157,10 @@ def store_per_wp_profiles(store, timestamps: pd.DatetimeIndex) -> pd.DataFrame:
         An object with ``systems()`` and ``profiles()`` (``mpvbench.open_store``).
     timestamps : DatetimeIndex
         UTC interval-start stamps of the simulated steps.
+    exact : bool
+        True: a step takes the store's value at exactly its stamp (a study on the store's own
+        dates). False: at the same UTC month, day and time of day, earliest year first (a study in
+        SimBench's year 2016).
 
     Returns
     -------
@@ -153,11 +175,12 @@ def store_per_wp_profiles(store, timestamps: pd.DatetimeIndex) -> pd.DataFrame:
     wp = wp[(wp > 0) & np.isfinite(wp)]
     long = _profiles_from_store(store)
     long = long[long["system_id"].isin(wp.index)]
-    keys = _step_keys(pd.DatetimeIndex(timestamps))
+    key_of = _exact_keys if exact else _step_keys
+    keys = key_of(pd.DatetimeIndex(timestamps))
     out, sources = {}, {}
     for system_id, grp in long.groupby("system_id", sort=True):
         grp = grp.sort_values("ts", kind="stable")
-        k = _step_keys(pd.DatetimeIndex(grp["ts"]))
+        k = key_of(pd.DatetimeIndex(grp["ts"]))
         first = ~pd.Index(k).duplicated(keep="first")  # earliest year wins
         values = pd.Series(grp["p_w"].to_numpy(dtype=float)[first], index=k[first])
         values = values.reindex(keys).to_numpy() / float(wp[system_id])

@@ -29,10 +29,11 @@ from mpvbench.simulate.grids import (
     STEP_MINUTES,
     copy_net,
     grid_profiles,
+    in_simbench_year,
     is_simbench_code,
     load_grid,
     set_tap_pos,
-    step_index,
+    study_steps,
 )
 from mpvbench.simulate.mpv_profiles import (
     fill_missing,
@@ -133,7 +134,7 @@ def controlled_inverters(net: pandapowerNet) -> ControlledInverters:
 
 
 def _mpv_per_wp(
-    config: ScenarioConfig, net, mpv: pd.DataFrame, timestamps, start_step: int, store, rngs
+    config: ScenarioConfig, net, mpv: pd.DataFrame, timestamps, source_steps, store, rngs
 ) -> tuple[np.ndarray, dict[str, Any]]:
     """Per-Wp profile of every MPV (T, n_mpv) and diagnostics."""
     n_t = len(timestamps)
@@ -141,7 +142,7 @@ def _mpv_per_wp(
     info: dict[str, Any] = {"mpv_fallback_steps": 0}
     need_simbench = bool(zone_ids) or config.profile_source == "simbench"
     sim_pool = (
-        simbench_per_wp_profiles(net, start_step=start_step, n_steps=n_t)
+        simbench_per_wp_profiles(net, steps=source_steps)
         if need_simbench
         else pd.DataFrame(index=pd.RangeIndex(n_t))
     )
@@ -151,12 +152,13 @@ def _mpv_per_wp(
     if source == "store" and store is None:
         raise ConfigError("profile_source='store' needs a store (--store DIR)")
     if source in ("store", "auto") and store is not None:
-        store_pool = store_per_wp_profiles(store, timestamps)
+        exact = not in_simbench_year(pd.DatetimeIndex(timestamps))
+        store_pool = store_per_wp_profiles(store, timestamps, exact=exact)
         if store_pool.shape[1] == 0:
+            at = "at the simulated stamps" if exact else "at the same UTC month, day and time"
             why = (
                 "the store has no usable MPV data for the simulated steps (systems need a "
-                "dc_power_w and profiles from `mpvbench profiles` at the same UTC month, day "
-                "and time)"
+                f"dc_power_w and profiles from `mpvbench profiles` {at})"
             )
             if source == "store":
                 raise ConfigError(why)
@@ -261,15 +263,18 @@ def _prepare_grid(key: tuple) -> tuple[Any, pd.Series, list]:
     return net, zones, list(pv_at_bes)
 
 
-def _window_profiles(key: tuple, net, n_template_sgen: int, start_step: int, n_steps: int) -> dict:
-    """:func:`grid_profiles` of the template's elements (cached per grid and window), with zero
-    columns for the MPVs that ``net`` appends to the template's sgens (their powers are set from
-    the MPV profiles later)."""
-    wkey = (key, start_step, n_steps)
+def _window_profiles(key: tuple, net, n_template_sgen: int, steps: np.ndarray) -> dict:
+    """:func:`grid_profiles` of the template's elements at the SimBench steps ``steps`` (cached
+    per grid and window), with zero columns for the MPVs that ``net`` appends to the template's
+    sgens (their powers are set from the MPV profiles later)."""
+    steps = np.asarray(steps, dtype=np.int64)
+    n_steps = len(steps)
+    contiguous = bool(n_steps) and bool(np.all(np.diff(steps) == 1))
+    wkey = (key, int(steps[0]), n_steps) if contiguous else (key, steps.tobytes())
     prof = _window_cache.get(wkey)
     if prof is None:
         template = _prepared_grid(key)[0]
-        prof = grid_profiles(template, start_step=start_step, n_steps=n_steps)
+        prof = grid_profiles(template, steps=steps)
         if len(_window_cache) >= _WINDOW_CACHE_SIZE:
             _window_cache.pop(next(iter(_window_cache)))
         _window_cache[wkey] = prof
@@ -345,13 +350,14 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
     n_template_sgen = len(net.sgen)
     sites = choose_mpv_buses(net, beta=config.beta, rng=rngs["placement"])
     mpv = add_mpvs(net, sites, zones, gamma1_w=config.gamma1_w, gamma2_wp=config.gamma2_wp)
-    start_step = step_index(config.start, n_steps=config.n_steps)
-    prof = _window_profiles(key, net, n_template_sgen, start_step, config.n_steps)
-    timestamps = prof["timestamps"]
+    timestamps, source_steps = study_steps(config.start, n_steps=config.n_steps)
+    prof = _window_profiles(key, net, n_template_sgen, source_steps)
     load_p, load_q = prof["load_p_mw"], prof["load_q_mvar"]
     sgen_p = prof["sgen_p_mw"]
 
-    per_wp, info = _mpv_per_wp(config, net, mpv, timestamps, start_step, store, rngs)
+    per_wp, info = _mpv_per_wp(config, net, mpv, timestamps, source_steps, store, rngs)
+    info["simbench_timestamps"] = pd.DatetimeIndex(prof["timestamps"])
+    info["calendar"] = "simbench" if in_simbench_year(timestamps) else "mapped"
     gamma2 = float(config.gamma2_wp)
     reached = None
     if config.alpha_target is not None:

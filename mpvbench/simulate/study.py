@@ -30,6 +30,11 @@ Results folder
     positive when charging and ``q_mvar`` positive when absorbing (pandapower's storage table).
 ``storage.parquet``
     ``scenario_id, step, ts, storage, bus, soc, p_mw, e_mwh`` (``p_mw`` charging positive).
+``steps.parquet``
+    ``scenario_id, step, ts, simbench_ts``: the UTC stamp of each step and of the SimBench profile
+    step its loads, PV and storage profiles come from — the same stamp in a study in SimBench's
+    year 2016, the 2016 step of the calendar rule otherwise
+    (:func:`mpvbench.simulate.grids.study_steps`; MPV power from a store then comes at ``ts``).
 ``zones.parquet``
     ``scenario_id, bus, zone``: the feeder control zone of every bus (-1: substation side).
 ``study.toml``
@@ -156,10 +161,11 @@ TABLE_SCHEMAS: dict[str, pa.Schema] = {
             ("e_mwh", pa.float64()),
         ]
     ),
+    "steps": pa.schema(_KEY + [("simbench_ts", _TS)]),
     "zones": pa.schema([("scenario_id", pa.string()), ("bus", pa.int64()), ("zone", pa.int64())]),
 }
 #: The per-step tables that ``outputs="metrics"`` skips.
-STEP_TABLES = ("bus", "line", "trafo", "element", "storage")
+STEP_TABLES = ("bus", "line", "trafo", "element", "storage", "steps")
 
 Outputs = Literal["all", "metrics"]
 
@@ -289,6 +295,10 @@ def _chunk_tables(scenario: Any, result: Any, name: str, sl: slice) -> pa.Table:
                 )
             )
         return pa.concat_tables(parts) if parts else schema.empty_table()
+    elif name == "steps":
+        simbench_ts = (getattr(scenario, "info", None) or {}).get("simbench_timestamps")
+        simbench_ts = pd.DatetimeIndex(ts if simbench_ts is None else simbench_ts[sl])
+        cols = _step_frame(sid, ts, {"simbench_ts": simbench_ts.to_numpy("datetime64[ns]")}, 1)
     elif name == "storage":
         bes = scenario.bes
         if not len(net.storage) or bes is None:

@@ -510,6 +510,12 @@ RESULT_SCHEMAS: dict[str, pa.DataFrameSchema] = {
         "storage",
         "Per step and battery: state of charge and power.",
     ),
+    "steps": _result(
+        "steps",
+        {"simbench_ts": _col(UTC_NS, "Start of the SimBench profile step used, tz-aware UTC.")},
+        "",
+        "Per step: the SimBench profile step its loads, PV and storage profiles come from.",
+    ),
 }
 
 

@@ -13,8 +13,10 @@ from mpvbench.simulate.grids import (
     SIMBENCH_LV_CODES,
     grid_profiles,
     load_grid,
+    parse_start,
     profile_timestamps,
     step_index,
+    study_steps,
 )
 
 RURAL1 = "1-LV-rural1--2-sw"
@@ -93,19 +95,56 @@ def test_profile_timestamps_follow_berlin_dst():
 
 def test_step_index():
     # 2016-06-01 00:00 UTC: 152 days after 2016-01-01 plus the 4 steps of 2015-12-31 23:xx
-    assert step_index("2016-06-01", n_steps=96) == 152 * 96 + 4
+    assert step_index("2016-06-01T00:00Z", n_steps=96) == 152 * 96 + 4
     assert (
         step_index(pd.Timestamp("2016-06-01 02:00", tz="Europe/Berlin"), n_steps=1) == 152 * 96 + 4
     )
+    # a naive start is Europe/Berlin wall-clock time: local midnight is 22:00 UTC the day before
+    assert step_index("2016-06-01", n_steps=96) == 152 * 96 - 4
     with pytest.raises(ConfigError, match="grid"):
         step_index("2016-06-01 00:05", n_steps=1)
     with pytest.raises(ConfigError, match="profile year"):
-        step_index("2016-12-31 22:00", n_steps=96)
+        step_index("2016-12-31 22:00Z", n_steps=96)
+
+
+def test_naive_start_that_the_clock_skips_or_repeats_is_refused():
+    with pytest.raises(ConfigError, match="does not exist in Europe/Berlin"):
+        parse_start("2024-03-31 02:30")
+    with pytest.raises(ConfigError, match=r"occurs twice.*\+02:00.*\+01:00"):
+        parse_start("2024-10-27 02:30")
+    assert parse_start("2024-10-27T02:30+01:00") == pd.Timestamp("2024-10-27 01:30", tz="UTC")
+
+
+def test_study_steps_on_other_dates_follow_the_calendar_rule():
+    """Same weekday near the same date of 2016, same wall-clock time; DST days stay whole."""
+    cases = {
+        # start (local), n_steps, first source day of 2016
+        "2024-06-11": (96, "2016-06-14"),  # Tuesday -> Tuesday 14 June (11 June 2016: Saturday)
+        "2024-10-27": (100, "2016-10-30"),  # 25-hour Sunday -> 25-hour Sunday
+        "2024-03-31": (92, "2016-04-03"),  # 23-hour Sunday -> the nearest Sunday, 3 April
+        "2025-01-01": (96, "2016-01-06"),  # Wednesday; 30 Dec 2015 is outside: one week later
+    }
+    year = profile_timestamps()
+    for start, (n, day) in cases.items():
+        stamps, steps = study_steps(start, n_steps=n)
+        local = stamps.tz_convert("Europe/Berlin")
+        source = year[steps].tz_convert("Europe/Berlin")
+        assert local[0] == pd.Timestamp(start, tz="Europe/Berlin") and len(stamps) == n
+        assert str(source[0].date()) == day
+        assert (source.dayofweek == local.dayofweek).all()
+        assert (source.hour == local.hour).all() and (source.minute == local.minute).all()
+        assert len(set(steps.tolist())) == n  # the repeated hour takes both of 2016's
+    # 2024-03-31 00:00-01:45 is winter time, 3 April 2016 summer time all day: same wall clock
+    stamps, steps = study_steps("2024-03-31", n_steps=92)
+    assert stamps[-1] == pd.Timestamp("2024-03-31 21:45", tz="UTC")
+    # inside SimBench's year: the steps themselves
+    stamps, steps = study_steps("2016-07-25T00:00+02:00", n_steps=96)
+    assert (year[steps] == stamps).all()
 
 
 def test_grid_profiles_match_hand_scaled_profiles():
     net = load_grid(RURAL1)
-    start = step_index("2016-07-01 10:00", n_steps=8)
+    start = step_index("2016-07-01 10:00Z", n_steps=8)
     prof = grid_profiles(net, start_step=start, n_steps=8)
     assert prof["timestamps"][0] == pd.Timestamp("2016-07-01 10:00", tz="UTC")
     window = slice(start, start + 8)

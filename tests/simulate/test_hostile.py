@@ -60,7 +60,7 @@ def test_huge_repeats_refused_and_the_limit_can_be_raised(monkeypatch):
 
 
 def test_start_far_outside_the_profile_year():
-    with pytest.raises(ConfigError, match="start .*leaves the SimBench profile year") as info:
+    with pytest.raises(ConfigError, match="start .*outside the years 1900-2200") as info:
         ScenarioConfig(scenario_id="a", start="9999-06-01")
     _one_line(info)
     with pytest.raises(ConfigError, match="n_steps: at most 35136"):

@@ -30,7 +30,9 @@ def _arrays(s):
 def test_shapes_and_conventions(sc):
     net, inj = sc.net, sc.injections
     t = BASE.n_steps
-    assert len(sc.timestamps) == t and sc.timestamps[0] == pd.Timestamp("2016-06-01", tz="UTC")
+    assert len(sc.timestamps) == t and sc.timestamps[0] == pd.Timestamp(
+        "2016-06-01", tz="Europe/Berlin"
+    )
     assert inj.load_p_mw.shape == (t, len(net.load)) and inj.sgen_p_mw.shape == (t, len(net.sgen))
     assert inj.storage_p_mw.shape == (t, len(net.storage)) and sc.bes.soc.shape == (t, 5)
     # pandapower storage convention: positive = charging
@@ -61,7 +63,8 @@ def test_mpv_power_one_profile_per_zone_and_alpha(sc):
             np.testing.assert_array_equal(p[:, k], p[:, pos[0]])
         # SimBench fallback: the zone's per-Wp profile x 800 Wp, clipped at 800 W
         prof = rows.profile_id.iloc[0]
-        rel = sc.net.profiles["renewables"][prof].iloc[14596 : 14596 + 96].to_numpy()
+        # default start 2016-06-01, local midnight = 22:00 UTC on 31 May: step 152 * 96 - 4
+        rel = sc.net.profiles["renewables"][prof].iloc[14588 : 14588 + 96].to_numpy()
         np.testing.assert_allclose(p[:, pos[0]], np.clip(rel * 800.0, 0, 800.0) / 1e6, rtol=1e-15)
     assert sc.info["profile_source"] == "simbench"
     # alpha = E_MPV / E_load, hand-recomputed (no noise by default)
@@ -156,7 +159,7 @@ class _Store:
 def test_store_profiles_with_simbench_fallback_counted():
     # the store covers 1-2 June 2023; the 96 steps from 2016-06-01 12:00 UTC need 1-2 June
     # and are all covered
-    cfg = dataclasses.replace(BASE, start="2016-06-01 12:00", profile_source="store")
+    cfg = dataclasses.replace(BASE, start="2016-06-01 12:00Z", profile_source="store")
     s = build_scenario(cfg, store=_Store("2023-06-01 00:00"))
     assert s.info["profile_source"] == "store"
     assert set(s.mpv.profile_id) <= {"s1", "s2"}
@@ -168,7 +171,7 @@ def test_store_profiles_with_simbench_fallback_counted():
         "simbench": 0,
     }
     late = build_scenario(
-        dataclasses.replace(cfg, start="2016-06-02 12:00"), store=_Store("2023-06-01")
+        dataclasses.replace(cfg, start="2016-06-02 12:00Z"), store=_Store("2023-06-01")
     )
     # 48 steps (12:00-23:45 on 2 June) from the store, the 48 of 3 June from SimBench, per zone
     n_zones = late.mpv.zone.nunique()
