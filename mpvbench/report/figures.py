@@ -3,7 +3,9 @@
 Each function takes plain tables of a results folder (see :mod:`mpvbench.simulate.study`) and
 returns one PNG, or ``None`` when the tables hold nothing to draw (a study without that sweep, or
 written with ``outputs="metrics"``). Times on the x axis are the local wall clock of the
-SimBench grids (Europe/Berlin) at the start of each step.
+SimBench grids (Europe/Berlin) at the start of each step, and every time axis names its zone
+with the abbreviations it spans ("Europe/Berlin (CEST)"). Voltage axes span at least
+:data:`MIN_VM_SPAN_PU`, so that a change of a few 1e-4 pu is not drawn as a cliff.
 
 * :func:`sensitivity_figure` - paper Fig. 4: each of the paper's four metrics against the MPV
   concentration beta, one line per gamma1, one panel column per gamma2.
@@ -11,8 +13,12 @@ SimBench grids (Europe/Berlin) at the start of each step.
   one line per Q-control mode.
 * :func:`strategy_figure` - paper Fig. 6: BES power, SoC and mean line loading over the day, one
   panel column per strategy.
-* :func:`voltage_heatmap` - voltage of every bus at every step of one scenario, coloured by the
-  EN 50160 band.
+* :func:`feeder_profile_figure` - the voltage along each feeder: distance from the transformer
+  against voltage, the min-max band over the steps per bus, the EN 50160 limits, and the rise the
+  MPVs cause against VDE-AR-N 4105's 3 %.
+* :func:`voltage_heatmap` - voltage (or MPV voltage rise) of every bus at every step of one
+  scenario, buses ordered by feeder and distance, the colour scale fitted to the data and the
+  limits marked.
 * :func:`comparison_figure` - the paper's four metrics per scenario, a bar per run (two runs of
   a study side by side).
 """
@@ -25,6 +31,8 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
+from mpvbench.report._time import LOCAL_TZ, zone_label
+
 __all__ = [
     "PAPER_METRICS",
     "LOCAL_TZ",
@@ -32,8 +40,11 @@ __all__ = [
     "sensitivity_figure",
     "qcontrol_figure",
     "strategy_figure",
+    "feeder_profile_figure",
     "voltage_heatmap",
     "comparison_figure",
+    "MIN_VM_SPAN_PU",
+    "MIN_RISE_SPAN_PERCENT",
 ]
 
 #: the paper's four metrics: column of metrics.parquet -> axis label
@@ -43,8 +54,14 @@ PAPER_METRICS = {
     "paper_tl_percent": "TL [%]",
     "paper_ll_percent": "LL [%]",
 }
-#: wall clock of the x axes
-LOCAL_TZ = "Europe/Berlin"
+#: smallest span of a voltage axis or colour scale [pu]
+MIN_VM_SPAN_PU = 0.02
+#: smallest span of a voltage-rise axis or colour scale [%]
+MIN_RISE_SPAN_PERCENT = 1.0
+#: EN 50160 band and VDE-AR-N 4105 rise limit as drawn [pu], [%]
+_VM_LIMITS_PU = (0.90, 1.10)
+_RISE_LIMIT_PERCENT = 3.0
+_LIMIT_STYLE = {"color": "#c0392b", "linestyle": "--", "linewidth": 1.0}
 _DPI = 100
 _MARKERS = ("^", "s", "D", "o", "v", "P", "X")
 
@@ -67,6 +84,26 @@ def png_bytes(fig) -> bytes:
     finally:
         plt.close(fig)
     return buf.getvalue()
+
+
+def _span(lo: float, hi: float, minimum: float) -> tuple[float, float]:
+    """``(lo, hi)`` widened symmetrically to at least ``minimum``."""
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return lo, hi
+    if hi - lo < minimum:
+        mid = 0.5 * (lo + hi)
+        return mid - minimum / 2, mid + minimum / 2
+    return lo, hi
+
+
+def _voltage_ylim(ax, values: np.ndarray, minimum: float = MIN_VM_SPAN_PU) -> None:
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    if not len(values):
+        return
+    lo, hi = float(values.min()), float(values.max())
+    pad = 0.1 * (hi - lo)
+    ax.set_ylim(*_span(lo - pad, hi + pad, minimum))
 
 
 def _local_hours(ts: pd.Series) -> np.ndarray:
@@ -126,13 +163,21 @@ def sensitivity_figure(
         axes[i, 0].set_ylabel(PAPER_METRICS.get(metric, metric))
         for ax in axes[i]:
             ax.grid(True, alpha=0.3)
+        if metric == "paper_vm_pu":  # shared row: one honest range for the whole row
+            _voltage_ylim(axes[i, 0], table[metric].to_numpy(dtype=float))
     if g1 != [None]:
         axes[0, -1].legend(fontsize="small")
     fig.tight_layout()
     return png_bytes(fig)
 
 
-def qcontrol_figure(bus: pd.DataFrame, element: pd.DataFrame, labels: pd.Series) -> bytes | None:
+def qcontrol_figure(
+    bus: pd.DataFrame,
+    element: pd.DataFrame,
+    labels: pd.Series,
+    *,
+    dead_band: dict[str, str] | None = None,
+) -> bytes | None:
     """Paper Fig. 5: mean bus voltage and DER reactive power over the day per Q mode.
 
     Parameters
@@ -145,27 +190,38 @@ def qcontrol_figure(bus: pd.DataFrame, element: pd.DataFrame, labels: pd.Series)
         (``-q_mvar``: the storage table counts absorption positive), summed over the units [kvar].
     labels : Series
         Label of each scenario (index ``scenario_id``), e.g. its Q mode.
+    dead_band : dict, optional
+        Scenario id -> a note for the scenarios whose Q(V) characteristic set no reactive power
+        at any step (every inverter voltage inside its dead band); added to their legend entry
+        and written in the Q panel.
     """
     if bus.empty or element.empty:
         return None
     plt = _pyplot()
-    fig, (ax_v, ax_q) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    dead_band = dead_band or {}
+    fig, (ax_v, ax_q) = plt.subplots(2, 1, figsize=(8, 5.8), sharex=True)
     der = element[element["element_type"].isin(["pv", "bes"])].copy()
     der["q_inj_mvar"] = np.where(der["element_type"] == "bes", -der["q_mvar"], der["q_mvar"])
+    means = []
     for sid, label in labels.items():
         b = bus[bus["scenario_id"] == sid]
         if b.empty:
             continue
         vm = b.groupby("ts", sort=True)["vm_pu"].mean()
+        means.append(vm.to_numpy())
         ax_v.plot(_local_hours(vm.index.to_series()), vm.to_numpy(), label=str(label))
         q = der[der["scenario_id"] == sid].groupby("ts", sort=True)["q_inj_mvar"].sum()
-        ax_q.plot(_local_hours(q.index.to_series()), q.to_numpy() * 1e3, label=str(label))
+        text = f"{label}: Q = 0, {dead_band[sid]}" if sid in dead_band else str(label)
+        ax_q.plot(_local_hours(q.index.to_series()), q.to_numpy() * 1e3, label=text)
+    if means:
+        _voltage_ylim(ax_v, np.concatenate(means))
     ax_v.set_ylabel("mean VM [pu]")
     ax_q.set_ylabel("DER Q injection [kvar]")
-    ax_q.set_xlabel(f"hour of the day ({LOCAL_TZ})")
+    ax_q.set_xlabel(f"hour of the day, {zone_label(bus['ts'])}")
     for ax in (ax_v, ax_q):
         ax.grid(True, alpha=0.3)
     ax_v.legend(fontsize="small")
+    ax_q.legend(fontsize="x-small")
     fig.tight_layout()
     return png_bytes(fig)
 
@@ -200,7 +256,7 @@ def strategy_figure(storage: pd.DataFrame, line: pd.DataFrame, labels: pd.Series
         if len(ln):
             axes[2, j].plot(_local_hours(ln.index.to_series()), ln.to_numpy())
         axes[0, j].set_title(str(label))
-        axes[2, j].set_xlabel("hour of the day")
+        axes[2, j].set_xlabel(f"hour of the day,\n{zone_label(storage['ts'])}")
     axes[0, 0].set_ylabel("BES P [kW]\n(charging > 0)")
     axes[1, 0].set_ylabel("SoC [%]")
     axes[2, 0].set_ylabel("mean LL [%]")
@@ -211,35 +267,236 @@ def strategy_figure(storage: pd.DataFrame, line: pd.DataFrame, labels: pd.Series
     return png_bytes(fig)
 
 
-def voltage_heatmap(bus: pd.DataFrame, *, title: str = "") -> bytes | None:
-    """Voltage of every bus at every step of one scenario, in the EN 50160 band 0.90-1.10 pu.
+def _time_ticks(ax, ts: pd.DatetimeIndex) -> None:
+    """x ticks at whole local hours of the steps ``ts`` (UTC), labelled in local time."""
+    local = pd.DatetimeIndex(ts).tz_convert(LOCAL_TZ)
+    n_hours = max(1.0, (len(local) * 0.25))
+    every = next(h for h in (1, 2, 3, 4, 6, 12, 24, 48, 168, 720) if n_hours / h <= 12)
+    days = local.normalize().nunique() > 1
+    positions, names = [], []
+    for i, t in enumerate(local):
+        if t.minute == 0 and t.hour % min(every, 24) == 0 and (every <= 24 or i % (every * 4) == 0):
+            positions.append(i)
+            names.append(t.strftime("%m-%d\n%H:%M" if days else "%H:%M"))
+    ax.set_xticks(positions, names, fontsize="small")
+    ax.set_xlabel(f"local time, {zone_label(ts)} (start of each step)")
+
+
+def voltage_heatmap(
+    bus: pd.DataFrame,
+    *,
+    title: str = "",
+    value: str = "vm_pu",
+    order: Sequence[int] | None = None,
+    row_labels: Sequence[str] | None = None,
+    groups: Sequence[tuple[int, str]] = (),
+) -> bytes | None:
+    """Voltage (or the MPV voltage rise) of every bus at every step of one scenario.
+
+    The colour scale is fitted to the data (at least :data:`MIN_VM_SPAN_PU` or
+    :data:`MIN_RISE_SPAN_PERCENT` wide); the limits (EN 50160 0.90/1.10 pu, VDE-AR-N 4105 3 %)
+    are marked on the colour bar where they fall inside it and drawn as a contour where the data
+    cross them; the colour bar says so when every value lies inside them.
 
     Parameters
     ----------
     bus : DataFrame
-        bus.parquet rows of one scenario (``step, bus, vm_pu``).
+        Rows of one scenario: ``bus``, ``ts`` (UTC; or ``step``) and the column ``value``.
     title : str
         Figure title.
+    value : {"vm_pu", "rise_pu"}
+        Bus voltage [pu], or the rise the MPVs cause [pu] (drawn in % of nominal).
+    order : sequence of int, optional
+        Buses from top to bottom (e.g. by feeder and distance); default: by index.
+    row_labels : sequence of str, optional
+        One label per bus of ``order``.
+    groups : sequence of (int, str)
+        ``(first row, name)`` of each group of rows (feeders): a line above each, its name at
+        the right.
     """
     if bus.empty:
         return None
     plt = _pyplot()
-    grid = bus.pivot_table(index="bus", columns="step", values="vm_pu", aggfunc="mean")
-    fig, ax = plt.subplots(figsize=(9, 0.18 * len(grid) + 1.6))
+    column = "ts" if "ts" in bus.columns else "step"
+    grid = bus.pivot_table(index="bus", columns=column, values=value, aggfunc="first")
+    if order is not None:
+        grid = grid.reindex([b for b in order if b in grid.index])
+    rise = value != "vm_pu"
+    data = grid.to_numpy(dtype=float) * (100.0 if rise else 1.0)
+    finite = data[np.isfinite(data)]
+    if not finite.size:
+        return None
+    lo, hi = _span(float(finite.min()), float(finite.max()),
+                   MIN_RISE_SPAN_PERCENT if rise else MIN_VM_SPAN_PU)  # fmt: skip
+    limits = (_RISE_LIMIT_PERCENT,) if rise else _VM_LIMITS_PU
+    n_rows, n_cols = data.shape
+    fig, ax = plt.subplots(figsize=(10, 0.22 * n_rows + 2.0))
     image = ax.imshow(
-        grid.to_numpy(dtype=float),
+        data,
         aspect="auto",
-        cmap="RdBu_r",
-        vmin=0.90,
-        vmax=1.10,
+        cmap="YlOrRd" if rise else "viridis",
+        vmin=lo,
+        vmax=hi,
         interpolation="nearest",
     )
-    ax.set_yticks(range(len(grid)), [str(b) for b in grid.index], fontsize="x-small")
-    ax.set_xlabel("step")
-    ax.set_ylabel("bus")
+    crossed = [x for x in limits if finite.min() < x < finite.max()]
+    if crossed and n_rows > 1 and n_cols > 1:
+        ax.contour(data, levels=sorted(crossed), colors=_LIMIT_STYLE["color"], linewidths=1.5)
+    labels = list(row_labels) if row_labels is not None else [f"bus {b}" for b in grid.index]
+    ax.set_yticks(range(n_rows), labels, fontsize="x-small")
+    for first, name in groups:
+        if first > 0:
+            ax.axhline(first - 0.5, color="white", linewidth=2)
+        ax.annotate(name, xy=(1.0, first - 0.5), xycoords=("axes fraction", "data"), va="top",
+                    xytext=(4, -2), textcoords="offset points", fontsize="x-small")  # fmt: skip
+    if column == "ts":
+        _time_ticks(ax, pd.DatetimeIndex(grid.columns))
+    else:
+        ax.set_xlabel("step")
     if title:
         ax.set_title(title)
-    fig.colorbar(image, ax=ax, label="VM [pu] (EN 50160 band 0.90-1.10)")
+    inside = [x for x in limits if lo <= x <= hi]
+    if rise:
+        label = "MPV voltage rise [% of nominal]"
+        outside = "VDE-AR-N 4105 limit 3 % above this range: every rise below it"
+    else:
+        label = "VM [pu]"
+        outside = "EN 50160 limits 0.90/1.10 pu outside this range: every value inside"
+    cbar = fig.colorbar(image, ax=ax, pad=0.12 if groups else 0.03)
+    for x in inside:
+        cbar.ax.axhline(x, color=_LIMIT_STYLE["color"], linewidth=2)
+    if inside:
+        named = "VDE-AR-N 4105 3 %" if rise else "EN 50160 " + "/".join(f"{x:.2f}" for x in inside)
+        label += f"\n(red: {named})"
+    elif (rise and finite.max() <= _RISE_LIMIT_PERCENT) or (
+        not rise and finite.min() >= _VM_LIMITS_PU[0] and finite.max() <= _VM_LIMITS_PU[1]
+    ):
+        label += f"\n({outside})"
+    cbar.set_label(label, fontsize="small")
+    fig.tight_layout()
+    return png_bytes(fig)
+
+
+def _feeder_colour(plt, zone: int):
+    return "black" if zone < 0 else plt.get_cmap("tab10")(zone % 10)
+
+
+def feeder_profile_figure(
+    profile: pd.DataFrame,
+    edges: Sequence[tuple[int, int]],
+    *,
+    heads: dict[int, str] | None = None,
+    title: str = "",
+    mark: tuple[int, str] | None = None,
+) -> bytes | None:
+    """The voltage along each feeder: distance from the transformer against voltage.
+
+    Top panel: per bus the band between its lowest and highest voltage over the steps, drawn
+    along the lines of the grid (a colour per feeder; the busbar black), the highest voltage
+    without MPVs dashed, and the EN 50160 limits 0.90 and 1.10 pu. Bottom panel (where the
+    rise is given): the largest rise the MPVs cause at each bus over the steps, against
+    VDE-AR-N 4105's 3 %.
+
+    Parameters
+    ----------
+    profile : DataFrame
+        One row per LV bus (index: bus): ``distance_km`` (from the transformer's LV bus along
+        the lines), ``feeder`` (zone, -1 for the busbar), ``vm_min_pu``, ``vm_max_pu``; optional
+        ``base_vm_max_pu`` (the same without MPVs) and ``rise_max_pu``.
+    edges : sequence of (int, int)
+        The (nearer bus, farther bus) pairs of the lines between LV buses.
+    heads : dict, optional
+        Feeder zone -> a name for the legend (the line leaving the busbar).
+    title : str
+        Figure title.
+    mark : (int, str), optional
+        A bus whose highest voltage is annotated with the text (where the headline binds).
+    """
+    profile = profile.dropna(subset=["distance_km", "vm_min_pu", "vm_max_pu"])
+    if profile.empty:
+        return None
+    plt = _pyplot()
+    heads = heads or {}
+    with_rise = "rise_max_pu" in profile and profile["rise_max_pu"].notna().any()
+    if with_rise:
+        fig, (ax, ax_r) = plt.subplots(
+            2, 1, figsize=(9, 7.2), sharex=True, gridspec_kw={"height_ratios": [3, 2]}
+        )
+    else:
+        fig, ax = plt.subplots(figsize=(9, 4.6))
+        ax_r = None
+    d = profile["distance_km"]
+    zone_of = profile["feeder"].astype(int)
+    with_base = "base_vm_max_pu" in profile and profile["base_vm_max_pu"].notna().any()
+    for u, v in edges:
+        if u not in profile.index or v not in profile.index:
+            continue
+        colour = _feeder_colour(plt, int(zone_of[v]))
+        x = [d[u], d[v]]
+        lo = [profile.at[u, "vm_min_pu"], profile.at[v, "vm_min_pu"]]
+        hi = [profile.at[u, "vm_max_pu"], profile.at[v, "vm_max_pu"]]
+        ax.fill_between(x, lo, hi, color=colour, alpha=0.14, linewidth=0)
+        ax.plot(x, hi, color=colour, linewidth=1.6)
+        ax.plot(x, lo, color=colour, linewidth=1.0)
+        if with_base:
+            base = [profile.at[u, "base_vm_max_pu"], profile.at[v, "base_vm_max_pu"]]
+            ax.plot(x, base, color=colour, linewidth=1.0, linestyle=":")
+        if ax_r is not None:
+            rise = [profile.at[u, "rise_max_pu"] * 100.0, profile.at[v, "rise_max_pu"] * 100.0]
+            ax_r.plot(x, rise, color=colour, linewidth=1.6)
+    for zone, rows in profile.groupby("feeder", sort=True):
+        colour = _feeder_colour(plt, int(zone))
+        if int(zone) < 0:
+            name = "busbar (transformer LV side)"
+        else:
+            head = heads.get(int(zone))
+            name = f"feeder {int(zone) + 1}" + (f" ({head})" if head else "")
+            buses = "1 bus" if len(rows) == 1 else f"{len(rows)} buses"
+            name += f": {buses}, up to {rows['distance_km'].max():.2f} km"
+        ax.vlines(rows["distance_km"], rows["vm_min_pu"], rows["vm_max_pu"], color=colour,
+                  linewidth=1.0)  # fmt: skip
+        ax.scatter(rows["distance_km"], rows["vm_max_pu"], color=colour, s=14, zorder=3,
+                   label=name)  # fmt: skip
+        ax.scatter(rows["distance_km"], rows["vm_min_pu"], color=colour, s=8, zorder=3)
+        if ax_r is not None:
+            ax_r.scatter(rows["distance_km"], rows["rise_max_pu"] * 100.0, color=colour, s=14,
+                         zorder=3)  # fmt: skip
+    if mark is not None and mark[0] in profile.index:
+        x, y = profile.at[mark[0], "distance_km"], profile.at[mark[0], "vm_max_pu"]
+        right = x > 0.6 * float(d.max())
+        ax.annotate(mark[1], xy=(x, y), xytext=(-12 if right else 12, -34),
+                    textcoords="offset points", ha="right" if right else "left",
+                    fontsize="x-small", arrowprops={"arrowstyle": "->", "color": "#333"},
+                    bbox={"boxstyle": "round", "fc": "white", "ec": "#999", "alpha": 0.9})  # fmt: skip
+    lo_lim, hi_lim = _VM_LIMITS_PU
+    for limit in _VM_LIMITS_PU:
+        ax.axhline(limit, **_LIMIT_STYLE)
+    ax.plot([], [], **_LIMIT_STYLE, label=f"EN 50160 limits {lo_lim:.2f} / {hi_lim:.2f} pu")
+    if with_base:
+        ax.plot([], [], color="grey", linestyle=":", label="highest voltage without MPVs (β = 0)")
+    values = profile[["vm_min_pu", "vm_max_pu"]].to_numpy(dtype=float)
+    top = max(hi_lim + 0.02, float(np.nanmax(values)) + 0.01)
+    bottom = min(lo_lim - 0.02, float(np.nanmin(values)) - 0.01)
+    ax.set_ylim(bottom, top)
+    ax.set_ylabel("bus voltage [pu]\n(band: lowest to highest over the steps)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="x-small", loc="lower left", ncol=2)
+    if title:
+        ax.set_title(title, fontsize="medium")
+    last = ax_r if ax_r is not None else ax
+    if ax_r is not None:
+        ax_r.axhline(_RISE_LIMIT_PERCENT, **_LIMIT_STYLE)
+        ax_r.plot([], [], **_LIMIT_STYLE, label="VDE-AR-N 4105 limit 3 %")
+        rises = profile["rise_max_pu"].to_numpy(dtype=float) * 100.0
+        ax_r.set_ylim(
+            min(0.0, float(np.nanmin(rises))) - 0.25,
+            max(_RISE_LIMIT_PERCENT + 0.5, float(np.nanmax(rises)) + 0.25),
+        )
+        ax_r.set_ylabel("largest voltage rise\nby the MPVs [% of nominal]")
+        ax_r.grid(True, alpha=0.3)
+        ax_r.legend(fontsize="x-small", loc="upper left")
+    last.set_xlabel("distance from the transformer along the feeder [km]")
+    last.set_xlim(-0.02 * max(float(d.max()), 0.01), 1.04 * max(float(d.max()), 0.01))
     fig.tight_layout()
     return png_bytes(fig)
 
@@ -286,9 +543,8 @@ def comparison_figure(
         ax.grid(True, axis="y", alpha=0.3)
         values = np.concatenate([f[metric].to_numpy(dtype=float) for f in frames])
         values = values[np.isfinite(values)]
-        if metric == "paper_vm_pu" and len(values):  # voltages near 1 pu: show the differences
-            span = max(float(values.max() - values.min()), 1e-4)
-            ax.set_ylim(float(values.min()) - span, float(values.max()) + span)
+        if metric == "paper_vm_pu" and len(values):  # voltages near 1 pu, at an honest range
+            _voltage_ylim(ax, values)
     axes[0, -1].legend(fontsize="small")
     fig.tight_layout()
     return png_bytes(fig)
