@@ -258,5 +258,5 @@ def build_comparison(
         parts,
         css="td.id { text-align: left; font-family: monospace; }\n",
     )
-    logger.info("comparison written to %s", out_path)
+    logger.debug("comparison written to %s", out_path)
     return out_path

@@ -268,18 +268,38 @@ def strategy_figure(storage: pd.DataFrame, line: pd.DataFrame, labels: pd.Series
 
 
 def _time_ticks(ax, ts: pd.DatetimeIndex) -> None:
-    """x ticks at whole local hours of the steps ``ts`` (UTC), labelled in local time."""
+    """x ticks at whole local hours (or midnights) of the steps ``ts`` (UTC), in local time."""
     local = pd.DatetimeIndex(ts).tz_convert(LOCAL_TZ)
-    n_hours = max(1.0, (len(local) * 0.25))
-    every = next(h for h in (1, 2, 3, 4, 6, 12, 24, 48, 168, 720) if n_hours / h <= 12)
+    n_hours = max(1.0, len(local) * 0.25)
+    every = next((h for h in (1, 2, 3, 4, 6, 12, 24, 48, 168, 720) if n_hours / h <= 12), 2160)
     days = local.normalize().nunique() > 1
+    day0 = local[0].normalize() if len(local) else None
     positions, names = [], []
     for i, t in enumerate(local):
-        if t.minute == 0 and t.hour % min(every, 24) == 0 and (every <= 24 or i % (every * 4) == 0):
+        if t.minute != 0:
+            continue
+        if every < 24:
+            take = t.hour % every == 0
+        else:
+            take = t.hour == 0 and ((t.normalize() - day0).days * 24) % every == 0
+        if take:
             positions.append(i)
             names.append(t.strftime("%m-%d\n%H:%M" if days else "%H:%M"))
     ax.set_xticks(positions, names, fontsize="small")
     ax.set_xlabel(f"local time, {zone_label(ts)} (start of each step)")
+
+
+def _outline(ax, mask: np.ndarray, *, colour) -> None:
+    """Draw the outline of the cells where ``mask`` holds (an imshow grid, cell = 1 x 1)."""
+    from matplotlib.collections import LineCollection
+
+    m = np.pad(np.asarray(mask, dtype=bool), 1)
+    segments = []
+    rows, cols = np.nonzero(m[1:, 1:-1] != m[:-1, 1:-1])  # between row r-1 and r
+    segments += [[(c - 0.5, r - 0.5), (c + 0.5, r - 0.5)] for r, c in zip(rows, cols)]
+    rows, cols = np.nonzero(m[1:-1, 1:] != m[1:-1, :-1])  # between column c-1 and c
+    segments += [[(c - 0.5, r - 0.5), (c - 0.5, r + 0.5)] for r, c in zip(rows, cols)]
+    ax.add_collection(LineCollection(segments, colors=[colour], linewidths=1.6))
 
 
 def voltage_heatmap(
@@ -295,8 +315,8 @@ def voltage_heatmap(
 
     The colour scale is fitted to the data (at least :data:`MIN_VM_SPAN_PU` or
     :data:`MIN_RISE_SPAN_PERCENT` wide); the limits (EN 50160 0.90/1.10 pu, VDE-AR-N 4105 3 %)
-    are marked on the colour bar where they fall inside it and drawn as a contour where the data
-    cross them; the colour bar says so when every value lies inside them.
+    are marked on the colour bar where they fall inside it, the cells beyond them are outlined,
+    and the colour bar says so when every value lies inside them.
 
     Parameters
     ----------
@@ -334,14 +354,15 @@ def voltage_heatmap(
     image = ax.imshow(
         data,
         aspect="auto",
-        cmap="YlOrRd" if rise else "viridis",
+        cmap="PuBu" if rise else "viridis",
         vmin=lo,
         vmax=hi,
         interpolation="nearest",
     )
-    crossed = [x for x in limits if finite.min() < x < finite.max()]
-    if crossed and n_rows > 1 and n_cols > 1:
-        ax.contour(data, levels=sorted(crossed), colors=_LIMIT_STYLE["color"], linewidths=1.5)
+    with np.errstate(invalid="ignore"):
+        beyond = data > _RISE_LIMIT_PERCENT if rise else (data > limits[1]) | (data < limits[0])
+    if beyond.any():
+        _outline(ax, beyond, colour=_LIMIT_STYLE["color"])
     labels = list(row_labels) if row_labels is not None else [f"bus {b}" for b in grid.index]
     ax.set_yticks(range(n_rows), labels, fontsize="x-small")
     for first, name in groups:
@@ -367,7 +388,7 @@ def voltage_heatmap(
         cbar.ax.axhline(x, color=_LIMIT_STYLE["color"], linewidth=2)
     if inside:
         named = "VDE-AR-N 4105 3 %" if rise else "EN 50160 " + "/".join(f"{x:.2f}" for x in inside)
-        label += f"\n(red: {named})"
+        label += f"\n(red line: {named}; outlined: cells beyond)"
     elif (rise and finite.max() <= _RISE_LIMIT_PERCENT) or (
         not rise and finite.min() >= _VM_LIMITS_PU[0] and finite.max() <= _VM_LIMITS_PU[1]
     ):

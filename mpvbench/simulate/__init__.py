@@ -43,6 +43,8 @@ __all__ = [
     "ControlledInverters",
     "PowerFlowResult",
     "scenario_metrics",
+    "ensure_baseline",
+    "baseline_study",
     "PowerFlowNotConverged",
 ]
 
@@ -58,6 +60,8 @@ _LAZY = {
     "ControlledInverters": "mpvbench.simulate.engine",
     "PowerFlowResult": "mpvbench.simulate.engine",
     "scenario_metrics": "mpvbench.simulate.metrics",
+    "ensure_baseline": "mpvbench.simulate.baseline",
+    "baseline_study": "mpvbench.simulate.baseline",
 }
 
 
