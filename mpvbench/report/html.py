@@ -165,10 +165,26 @@ def _finite(x: Any) -> bool:
         return False
 
 
-def _energy(mwh: float) -> str:
+def _energy(mwh: float, unit: str = "MWh") -> str:
     if not _finite(mwh):
         return "n/a"
-    return f"{mwh * 1e3:.3g} kWh" if abs(mwh) < 1.0 else f"{mwh:,.3f} MWh"
+    return f"{mwh * 1e3:.3g} kWh" if unit == "kWh" else f"{mwh:,.3f} MWh"
+
+
+def _energy_units(ctx: ReportContext) -> dict[str, str]:
+    """One energy unit per criterion for the whole table: kWh when every value is below 1 MWh."""
+    units = {}
+    for key in ("reverse_flow", "losses"):
+        values = [
+            abs(float(r[k]))
+            for rows in ctx.headline.values()
+            for r in rows
+            if r["criterion"] == key
+            for k in ("value", "baseline_value")
+            if _finite(r[k])
+        ]
+        units[key] = "kWh" if values and max(values) < 1.0 else "MWh"
+    return units
 
 
 def _hours(h: float) -> str:
@@ -178,8 +194,8 @@ def _hours(h: float) -> str:
 # --- headline ------------------------------------------------------------------------------------
 
 
-def _value_text(row: dict[str, Any]) -> tuple[str, str]:
-    """(main figure, the same without MPVs) of one headline row, as HTML."""
+def _value_text(row: dict[str, Any], unit: str = "MWh") -> tuple[str, str]:
+    """(main figure, the same without MPVs) of one headline row, as HTML; ``unit`` of energy."""
     c, v, v2 = row["criterion"], row["value"], row["value2"]
     b, b2 = row["baseline_value"], row["baseline_value2"]
     has_base = _finite(b)
@@ -200,19 +216,19 @@ def _value_text(row: dict[str, Any]) -> tuple[str, str]:
         main = f"peak {v:.1f} %, mean {v2:.1f} %" if _finite(v) else "n/a"
         base = f"β = 0: peak {b:.1f} %, mean {b2:.1f} %" if has_base else ""
     elif c == "reverse_flow":
-        main = f"{_hours(v2)}, {_energy(v)}"
-        base = f"β = 0: {_hours(b2)}, {_energy(b)}" if has_base else ""
+        main = f"{_hours(v2)}, {_energy(v, unit)}"
+        base = f"β = 0: {_hours(b2)}, {_energy(b, unit)}" if has_base else ""
     else:  # losses
-        main = _energy(v)
+        main = _energy(v, unit)
         if has_base and b > 0:
             main += f" ({100 * (v - b) / b:+.1f} % against β = 0)"
-        base = f"β = 0: {_energy(b)}" if has_base else ""
+        base = f"β = 0: {_energy(b, unit)}" if has_base else ""
     return _e(main), _e(base)
 
 
-def _criterion_cell(row: dict[str, Any]) -> str:
+def _criterion_cell(row: dict[str, Any], unit: str = "MWh") -> str:
     verdict = row["verdict"]
-    main, base = _value_text(row)
+    main, base = _value_text(row, unit)
     value = row["value"]
     lines = [f'<span class="verdict">{verdict.upper()}</span> <b>{main}</b>']
     if row["where"]:
@@ -316,6 +332,7 @@ def _headline_html(ctx: ReportContext) -> list[str]:
         + "</tr>"
     )
     rows = [f'<table class="headline">{head}']
+    units = _energy_units(ctx)
     for _, scenario in ctx.table.iterrows():
         sid = str(scenario["scenario_id"])
         fact = ctx.facts[sid]
@@ -323,7 +340,9 @@ def _headline_html(ctx: ReportContext) -> list[str]:
         name = f"<b>{_e(sid)}</b>" + (f"<br>{_e(label)}" if label and label != sid else "")
         if fact["dead_band"]:
             name += f'<br><span class="small deadband">{_e(fact["dead_band"])}</span>'
-        cells = "".join(_criterion_cell(r) for r in ctx.headline[sid])
+        cells = "".join(
+            _criterion_cell(r, units.get(r["criterion"], "MWh")) for r in ctx.headline[sid]
+        )
         rows.append(
             f'<tr data-scenario="{_e(sid)}"><td>{name}</td>{_mpv_cell(fact)}{_bes_cell(fact)}'
             f"{cells}</tr>"
