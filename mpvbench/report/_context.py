@@ -137,54 +137,51 @@ def _grids(ctx: ReportContext) -> None:
             ctx.grids[sid] = cache[key]
 
 
-def _facts(ctx: ReportContext) -> None:
-    """MPVs, batteries, other PV and the Q(V) dead band of every scenario."""
-    for _, row in ctx.table.iterrows():
-        sid = str(row["scenario_id"])
-        grid = ctx.grids.get(sid)
-        n_mpv = int(_num(row.get("n_mpv"))) if not math.isnan(_num(row.get("n_mpv"))) else None
-        wp = _num(row.get("gamma2_wp_used", row.get("gamma2_wp")))
-        scale = _num(row.get("bes.capacity_scale", 1.0))
-        fact: dict[str, Any] = {
-            "n_mpv": n_mpv,
-            "mpv_kwp": None if n_mpv is None else n_mpv * wp / 1e3,
-            "mpv_wp": wp,
-            "mpv_va": _num(row.get("gamma1_w")),
-            "n_bes": None if grid is None else grid.n_bes,
-            "bes_kwh": None
-            if grid is None
-            else grid.bes_kwh * (1.0 if math.isnan(scale) else scale),
-            "bes_kw": None if grid is None else grid.bes_kw,
-            "n_pv": None if grid is None else grid.n_pv,
-            "pv_kwp": None if grid is None else grid.pv_kwp,
-            "dead_band": "",
-        }
-        mode = str(row.get("qcontrol.mode", ""))
-        if mode == "qv":
-            q = _num(row.get("q_pv_mvarh", math.nan)) + _num(row.get("q_bes_mvarh", 0.0))
-            v2, v3 = _num(row.get("qcontrol.v2_pu")), _num(row.get("qcontrol.v3_pu"))
-            band = f"{v2:.2f}-{v3:.2f} pu"
-            steps = ctx.steps(sid)
-            if steps is not None and not steps.element.empty and "q_mvar" in steps.element:
-                der = steps.element[steps.element["element_type"].isin(["pv", "bes"])]
-                per_step = der.groupby("step")["q_mvar"].apply(lambda q: float(np.abs(q).sum()))
-                zero = int((per_step <= 1e-12).sum())
-                if zero == len(per_step):
-                    fact["dead_band"] = (
-                        f"Q(V) set no reactive power at any of the {zero} steps: every inverter "
-                        f"voltage stayed inside the dead band {band}"
-                    )
-                elif zero:
-                    fact["dead_band"] = (
-                        f"Q(V) set no reactive power at {zero} of {len(per_step)} steps (inverter "
-                        f"voltages inside the dead band {band})"
-                    )
-            elif q == 0.0:
+def _facts(ctx: ReportContext, row: pd.Series) -> None:
+    """MPVs, batteries, other PV and the Q(V) dead band of a scenario."""
+    sid = str(row["scenario_id"])
+    grid = ctx.grids.get(sid)
+    n_mpv = int(_num(row.get("n_mpv"))) if not math.isnan(_num(row.get("n_mpv"))) else None
+    wp = _num(row.get("gamma2_wp_used", row.get("gamma2_wp")))
+    scale = _num(row.get("bes.capacity_scale", 1.0))
+    fact: dict[str, Any] = {
+        "n_mpv": n_mpv,
+        "mpv_kwp": None if n_mpv is None else n_mpv * wp / 1e3,
+        "mpv_wp": wp,
+        "mpv_va": _num(row.get("gamma1_w")),
+        "n_bes": None if grid is None else grid.n_bes,
+        "bes_kwh": None if grid is None else grid.bes_kwh * (1.0 if math.isnan(scale) else scale),
+        "bes_kw": None if grid is None else grid.bes_kw,
+        "n_pv": None if grid is None else grid.n_pv,
+        "pv_kwp": None if grid is None else grid.pv_kwp,
+        "dead_band": "",
+    }
+    mode = str(row.get("qcontrol.mode", ""))
+    if mode == "qv":
+        q = _num(row.get("q_pv_mvarh", math.nan)) + _num(row.get("q_bes_mvarh", 0.0))
+        v2, v3 = _num(row.get("qcontrol.v2_pu")), _num(row.get("qcontrol.v3_pu"))
+        band = f"{v2:.2f}-{v3:.2f} pu"
+        steps = ctx.steps(sid)
+        if steps is not None and not steps.element.empty and "q_mvar" in steps.element:
+            der = steps.element[steps.element["element_type"].isin(["pv", "bes"])]
+            per_step = der.groupby("step")["q_mvar"].apply(lambda q: float(np.abs(q).sum()))
+            zero = int((per_step <= 1e-12).sum())
+            if zero == len(per_step):
                 fact["dead_band"] = (
-                    "Q(V) set no reactive power at any step: every inverter voltage stayed inside "
-                    f"the dead band {band}"
+                    f"Q(V) set no reactive power at any of the {zero} steps: every inverter "
+                    f"voltage stayed inside the dead band {band}"
                 )
-        ctx.facts[sid] = fact
+            elif zero:
+                fact["dead_band"] = (
+                    f"Q(V) set no reactive power at {zero} of {len(per_step)} steps (inverter "
+                    f"voltages inside the dead band {band})"
+                )
+        elif q == 0.0:
+            fact["dead_band"] = (
+                "Q(V) set no reactive power at any step: every inverter voltage stayed inside "
+                f"the dead band {band}"
+            )
+    ctx.facts[sid] = fact
 
 
 def _baseline(ctx: ReportContext, mode: str, progress: Any) -> None:
@@ -283,10 +280,10 @@ def build_context(
     )
     _baseline(ctx, baseline, progress)
     _grids(ctx)
-    _facts(ctx)
-    if headline:
-        for _, row in table.iterrows():
-            sid = str(row["scenario_id"])
+    for _, row in table.iterrows():
+        sid = str(row["scenario_id"])
+        _facts(ctx, row)  # reads the scenario's tables once for both
+        if headline:
             ctx.headline[sid] = scenario_headline(
                 row,
                 row,

@@ -141,7 +141,6 @@ def grid_info(net: Any, zones: pd.Series | None = None) -> GridInfo:
     zones : Series, optional
         Feeder zone of every bus (``zones.parquet``); computed from the grid when None.
     """
-    import networkx as nx
     import pandapower.topology as top
 
     from mpvbench.simulate.bes import bes_power_limits
@@ -198,7 +197,6 @@ def grid_info(net: Any, zones: pd.Series | None = None) -> GridInfo:
             if isinstance(key, tuple) and len(key) == 2 and key[0] == "line":
                 name = info.line_name.get(int(key[1]))
             info.feeder_head.setdefault(zone, name or f"from bus {u} to bus {v}")
-    del nx
     return info
 
 
