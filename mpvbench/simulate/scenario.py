@@ -81,8 +81,10 @@ class Scenario:
     ``info`` holds diagnostics: ``profile_source`` used ("store" or "simbench"), ``zone_profiles``
     (zone -> profile id), ``mpv_fallback_steps`` (store steps filled from SimBench, summed over
     zones), ``gamma2_wp`` actually used, ``alpha_target_reached`` (None without a target) and
-    ``pv_at_bes_sgens`` (indices of the added PV sgens) and ``seconds`` (wall time of the build
-    without the BES dispatch, and of the dispatch [s]; for benchmarks, never written to results).
+    ``pv_at_bes_sgens`` (indices of the added PV sgens), ``mpv_per_wp`` and ``mpv_noise_factor``
+    (the per-Wp profile [W/Wp] and the noise factor of every MPV, (T, n_mpv) arrays) and
+    ``seconds`` (wall time of the build without the BES dispatch, and of the dispatch [s]; for
+    benchmarks, never written to results).
 
     Tables other than ``load``, ``sgen`` and ``storage`` are copies of a per-grid template; the
     SimBench profile year ``net.profiles`` is shared between the scenarios of a grid (read-only).
@@ -395,6 +397,9 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
     )
     # a noisy MPV still cannot exceed its inverter limit
     sgen_p[:, mpv_cols] = np.minimum(mpv_p_mw * f_mpv, w_to_mw(config.gamma1_w))
+    # what the MPV powers are made of, so that they can be remade for another gamma1/gamma2
+    # (mpvbench.simulate.hosting): per-Wp profile [W/Wp] and noise factor, (T, n_mpv) each
+    info.update(mpv_per_wp=per_wp, mpv_noise_factor=f_mpv)
 
     # out-of-service elements inject nothing
     load_p[:, ~net.load.in_service.to_numpy(bool)] = 0.0
