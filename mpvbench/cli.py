@@ -22,6 +22,7 @@ _COMMANDS = {
     "query": "mpvbench.store.cli:query_command",
     "profiles": "mpvbench.profiles.cli:profiles_command",
     "simulate": "mpvbench.simulate.cli:simulate_command",
+    "hosting-capacity": "mpvbench.simulate.hosting_cli:hosting_capacity_command",
     "validate": "mpvbench.validate.cli:validate_command",
     "report": "mpvbench.report.cli:report_command",
     "download": "mpvbench.releases.cli:download_command",

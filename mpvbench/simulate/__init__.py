@@ -4,6 +4,8 @@
 >>> study = sim.load_study("examples/study.toml")           # doctest: +SKIP
 >>> result = sim.run_study(study, out="results/demo")       # doctest: +SKIP
 >>> result.metrics                                          # doctest: +SKIP
+>>> hc = sim.hosting_capacity("1-LV-rural2--2-sw", placements=10)   # doctest: +SKIP
+>>> hc.summary()                                            # doctest: +SKIP
 
 The configuration classes load without pandapower; the rest is imported on first use.
 """
@@ -43,6 +45,8 @@ __all__ = [
     "ControlledInverters",
     "PowerFlowResult",
     "scenario_metrics",
+    "hosting_capacity",
+    "HostingCapacityResult",
     "PowerFlowNotConverged",
 ]
 
@@ -58,6 +62,8 @@ _LAZY = {
     "ControlledInverters": "mpvbench.simulate.engine",
     "PowerFlowResult": "mpvbench.simulate.engine",
     "scenario_metrics": "mpvbench.simulate.metrics",
+    "hosting_capacity": "mpvbench.simulate.hosting",
+    "HostingCapacityResult": "mpvbench.simulate.hosting",
 }
 
 
