@@ -49,6 +49,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_simulate.py
 	$(PY) benchmarks/bench_profiles.py
 	$(PY) benchmarks/bench_gapfill.py
+	$(PY) benchmarks/bench_hosting.py
 
 clean:
 	rm -rf $(DEMO) .pytest_cache build *.egg-info

@@ -342,7 +342,8 @@ class HostingCapacityResult:
         """One row per criterion and one for ``"all"``: percentiles over the placements.
 
         Columns: ``criterion``, ``label``, ``p5``, ``median``, ``p95`` (over the placements with a
-        capacity, numpy's linear interpolation; beta as a share), ``p5_lower_bound``,
+        capacity, the empirical quantiles: attained values, numpy's ``inverted_cdf``; with 20
+        placements the 5th percentile is the smallest capacity; beta as a share), ``p5_lower_bound``,
         ``median_lower_bound``, ``p95_lower_bound`` (True where the percentile rests on a placement
         not limited within the range, so that it is only a lower bound), ``n_placements``,
         ``n_limited``, ``n_not_limited``, ``n_violated_without_mpvs``, ``n_not_evaluated``,
@@ -356,20 +357,20 @@ class HostingCapacityResult:
     def _summary_row(self, crit: str) -> dict[str, Any]:
         caps = self.capacities(crit)
         have = [c for c in caps if c.status in ("limited", "not_limited")]
-        values = np.array([c.capacity for c in have], dtype=float)
-        censored = np.array([c.status == "not_limited" for c in have], dtype=bool)[
-            np.argsort(values, kind="stable")
-        ]
+        order = np.argsort(np.array([c.capacity for c in have], dtype=float), kind="stable")
+        values = np.array([have[k].capacity for k in order], dtype=float)
+        censored = np.array([have[k].status == "not_limited" for k in order], dtype=bool)
         row: dict[str, Any] = {
             "criterion": crit,
             "label": CRITERION_LABELS.get(crit, "all criteria"),
         }
         for q, key in zip(PERCENTILES, ("p5", "median", "p95"), strict=True):
             if len(values):
-                row[key] = float(np.percentile(values, q))
-                row[f"{key}_lower_bound"] = bool(
-                    censored[int(math.ceil((len(values) - 1) * q / 100.0))]
-                )
+                # the empirical quantile (numpy's "inverted_cdf"): an attained capacity, the
+                # smallest that at least q % of the placements do not exceed
+                k = max(int(math.ceil(len(values) * q / 100.0 - 1e-9)) - 1, 0)
+                row[key] = float(values[k])
+                row[f"{key}_lower_bound"] = bool(censored[k])
             else:
                 row[key] = float("nan")
                 row[f"{key}_lower_bound"] = False
@@ -1115,9 +1116,12 @@ def hosting_capacity(
     if param == "beta" and (max_value is not None or resolution is not None):
         _ladder(param, scenario, 1, max_value, resolution)  # raises: beta has no max / resolution
     if progress is not None:
+        from mpvbench.simulate.grids import is_simbench_code
+
+        slow = " (SimBench's files take a while to read the first time)"
         progress(
             f"{scenario.grid}: {param} search, {placements} placements, criteria "
-            f"{', '.join(criteria)} (a SimBench grid takes a while to load the first time)"
+            f"{', '.join(criteria)}" + (slow if is_simbench_code(scenario.grid) else "")
         )
 
     results: list[PlacementCapacity] = []
@@ -1178,25 +1182,33 @@ def hosting_capacity(
     )
 
 
-def format_value(param: str, value: float | None, n_load_buses: int = 0) -> str:
-    """A capacity as text: beta in % (with the number of MPVs), gamma in W / Wp."""
+def format_value(
+    param: str, value: float | None, n_load_buses: int = 0, *, lower_bound: bool = False
+) -> str:
+    """A capacity as text: beta in % (with the number of MPVs), gamma in W / Wp.
+
+    ``lower_bound``: no violation up to this value, the end of the range (beta: "no limit up to
+    100 %"; gamma: ">= value").
+    """
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "-"
     if param == "beta":
+        if lower_bound:
+            return f"no limit up to {100 * value:.0f} %"
         text = f"{100 * value:.1f} %"
         if n_load_buses:
-            text += f" ({int(round(value * n_load_buses))})"
+            text += f" ({int(round(value * n_load_buses))} MPVs)"
         return text
-    return f"{value:g} {PARAM_UNITS[param]}"
+    return (">= " if lower_bound else "") + f"{value:g} {PARAM_UNITS[param]}"
 
 
 def _progress_line(p: PlacementCapacity, param: str, n: int, n_load: int) -> str:
     parts = []
     for crit, cap in p.criteria.items():
-        if cap.status == "limited":
-            text = format_value(param, cap.capacity, n_load)
-        elif cap.status == "not_limited":
-            text = ">= " + format_value(param, cap.capacity, n_load)
+        if cap.status in ("limited", "not_limited"):
+            text = format_value(
+                param, cap.capacity, n_load, lower_bound=cap.status == "not_limited"
+            )
         elif cap.status == "violated_without_mpvs":
             text = "violated without MPVs"
         else:
@@ -1238,9 +1250,10 @@ def _figure(result: HostingCapacityResult) -> bytes:
         if np.all(np.isnan(y)):
             continue
         med = summary.loc[crit, "median"]
-        bound = ">= " if summary.loc[crit, "median_lower_bound"] else ""
+        bound = bool(summary.loc[crit, "median_lower_bound"])
         label = CRITERION_LABELS.get(crit, "all criteria")
-        label += f": median {bound}{format_value(result.param, med)}" if np.isfinite(med) else ""
+        if np.isfinite(med):
+            label += f": median {format_value(result.param, med, lower_bound=bound)}"
         if summary.loc[crit, "n_violated_without_mpvs"]:
             label += f" ({summary.loc[crit, 'n_violated_without_mpvs']} violated without MPVs)"
         ax.plot(

@@ -86,15 +86,20 @@ def summary_text(result) -> str:
     ]
     table = result.summary()
     header = (
-        f"{'criterion':<30} {'5 %':>14} {'median':>14} {'95 %':>14} {'worst there':>12}  placements"
+        f"{'criterion':<30} {'5 %':>20} {'median':>20} {'95 %':>20} {'worst there':>12}  placements"
     )
     lines.append(header)
     for row in table.to_dict("records"):
         cells = []
         for key in ("p5", "median", "p95"):
             value = row[key]
-            text = format_value(result.param, value if math.isfinite(value) else None)
-            cells.append((">= " if row[f"{key}_lower_bound"] else "") + text)
+            cells.append(
+                format_value(
+                    result.param,
+                    value if math.isfinite(value) else None,
+                    lower_bound=row[f"{key}_lower_bound"],
+                )
+            )
         counts = [f"{row['n_limited']} limited"]
         if row["n_not_limited"]:
             counts.append(f"{row['n_not_limited']} not limited in the range")
@@ -108,7 +113,7 @@ def summary_text(result) -> str:
         unit = " pu" if row["criterion"] in ("en50160", "vde4105") else " %"
         margin_text = f"{margin:.4g}{unit}" if math.isfinite(margin) else "-"
         lines.append(
-            f"{row['label']:<30} {cells[0]:>14} {cells[1]:>14} {cells[2]:>14} {margin_text:>12}  "
+            f"{row['label']:<30} {cells[0]:>20} {cells[1]:>20} {cells[2]:>20} {margin_text:>12}  "
             + ", ".join(counts)
         )
     lines.append(

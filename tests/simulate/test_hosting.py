@@ -439,3 +439,9 @@ def test_cli_errors(tmp_path):
     assert res.exit_code == 1 and last.startswith("Error: beta: must be in [0, 1], got 1.5")
     res = _cli(["-h"])
     assert "Examples:" in res.stdout and "--placements" in res.stdout
+
+    from click.testing import CliRunner
+
+    from mpvbench.cli import cli
+
+    assert "hosting-capacity" in CliRunner().invoke(cli, ["--help"]).stdout
