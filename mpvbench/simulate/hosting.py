@@ -1263,8 +1263,11 @@ def _figure(result: HostingCapacityResult) -> bytes:
             marker="o" if len(x) <= 60 else None,
             markersize=3,
             linestyle=styles.get(crit, "-"),
-            linewidth=2.6 if crit == "all" else 1.6,
-            color="black" if crit == "all" else None,
+            # "all" underneath, wide and pale, so that the criterion it follows stays visible
+            linewidth=5.0 if crit == "all" else 1.6,
+            color="0.2" if crit == "all" else None,
+            alpha=0.35 if crit == "all" else 1.0,
+            zorder=1 if crit == "all" else 2,
             label=label,
         )
     ax.set_ylim(-3, 103)
@@ -1280,7 +1283,7 @@ def _figure(result: HostingCapacityResult) -> bytes:
     ax.set_title(
         f"{Path(result.grid).name}: hosting capacity, {len(result.placements)} placements\n"
         f"Q control {s.qcontrol.mode}, strategy {s.strategy}, {s.n_steps} steps from "
-        f"{_utc(s.start)}; compliant up to a placement's capacity",
+        f"{_utc(s.start)}",
         fontsize=10,
     )
     ax.grid(True, alpha=0.3)

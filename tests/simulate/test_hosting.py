@@ -445,3 +445,75 @@ def test_cli_errors(tmp_path):
     from mpvbench.cli import cli
 
     assert "hosting-capacity" in CliRunner().invoke(cli, ["--help"]).stdout
+
+
+def test_cli_study_file(tmp_path):
+    """--study takes the [base] of a study file (its sweep is not run, and a note says so) and
+    the command line replaces its values."""
+    grid = write_grid(feeder_net(), tmp_path / "feeder.json")
+    study = tmp_path / "study.toml"
+    study.write_text(
+        f"""name = "hc"
+seed = 3
+
+[base]
+grid = {json.dumps(grid)}
+start = "{START}"
+n_steps = 3
+strategy = "none"
+gamma1_w = 500.0
+gamma2_wp = 2000.0
+
+[base.qcontrol]
+mode = "none"
+
+[sweep]
+beta = [0.0, 1.0]
+""",
+        encoding="utf-8",
+    )
+    res = _cli(["--study", str(study), "--placements", "1", "--criteria", "line", "--json"])
+    assert res.exit_code == 0, res.output
+    assert "the sweep of" in res.stderr and "is not run" in res.stderr
+    doc = json.loads(res.stdout)
+    assert doc["seed"] == 3 and doc["scenario"]["gamma1_w"] == 500.0
+    # 500 W MPVs: the step of 0.25 W/Wp gives 500 W and 0.5 W/Wp is clipped to 500 W
+    k = max(k for k in range(N_HOUSES + 1) if hand_margins(500.0, k)["line"] < 0)
+    assert doc["summary"][0]["median"] == pytest.approx(k / N_HOUSES)
+    res = _cli(["--study", str(study), "--gamma1", "800", "--placements", "1", "--json"])
+    doc = json.loads(res.stdout)
+    assert doc["scenario"]["gamma1_w"] == 800.0
+    assert {r["criterion"]: r["median"] for r in doc["summary"]}["line"] == pytest.approx(0.5)
+
+
+def test_summary_percentiles_and_bounds():
+    """Percentiles are attained capacities (numpy's inverted_cdf), and one that rests on a
+    placement without a limit in the range is flagged as a lower bound."""
+    from mpvbench.simulate.hosting import (
+        CriterionCapacity,
+        HostingCapacityResult,
+        PlacementCapacity,
+    )
+
+    values = np.arange(11) / 10
+    placements = []
+    for r, k in enumerate([3, 7, 1, 9, 5, 10, 2, 8, 4, 6]):
+        status = "not_limited" if k == 10 else "limited"
+        cap = CriterionCapacity("line", status, capacity=values[k], index=k)
+        overall = CriterionCapacity("all", status, capacity=values[k], index=k)
+        placements.append(PlacementCapacity(r + 1, r, (), {"line": cap}, overall, 1, 0.0))
+    result = HostingCapacityResult(
+        grid="g", param="beta", criteria=("line",), scenario=ScenarioConfig(scenario_id="x"),
+        seed=0, existing="strict", values=values, n_load_buses=10, n_mpv=10,
+        placements=placements, seconds=0.0,
+    )  # fmt: skip
+    row = result.summary().set_index("criterion").loc["line"]
+    assert (row["p5"], row["median"], row["p95"]) == (0.1, 0.5, 1.0)
+    sorted_caps = np.sort([c.capacity for c in result.capacities("line")])
+    for q, key in ((5, "p5"), (50, "median"), (95, "p95")):
+        assert row[key] == np.percentile(sorted_caps, q, method="inverted_cdf")
+    assert not row["p5_lower_bound"] and not row["median_lower_bound"] and row["p95_lower_bound"]
+    assert (row["n_limited"], row["n_not_limited"]) == (9, 1)
+    share = result.compliant_share()["line"]
+    assert share.loc[0.0] == 1.0 and share.loc[0.5] == pytest.approx(0.6)
+    assert share.loc[1.0] == pytest.approx(0.1)
