@@ -11,8 +11,8 @@ the largest inverter limit every household could have), both from
 :func:`mpvbench.simulate.hosting.default_scenario` otherwise (the clear summer day, 96 steps,
 batteries idle). Each search is saved as JSON under ``--work`` (default
 ``hosting-capacity-runs/``) and reused when present; the tables between the markers of
-docs/hosting-capacity.md are replaced, and the figures of one grid are written to
-docs/hosting-capacity/.
+docs/hosting-capacity.md are replaced, and the figures the document shows (:data:`FIGURES`) are
+written to docs/hosting-capacity/.
 """
 
 from __future__ import annotations
@@ -54,8 +54,11 @@ SEARCHES = {
     "gamma1": {"param": "gamma1", "changes": {"gamma2_wp": 10_000.0}, "max_value": 10_000.0},
     "beta-3kw": {"param": "beta", "changes": {"gamma1_w": 3000.0, "gamma2_wp": 6000.0}},
 }
-#: the grid whose figures the document shows
-FIGURE_GRID = "1-LV-rural2--2-sw"
+#: the searches whose figures the document shows (grid, Q mode, search)
+FIGURES = {
+    ("1-LV-rural2--2-sw", "none", "beta-3kw"),
+    ("1-LV-rural2--2-sw", "qv", "gamma1"),
+}
 
 
 def _run(grid: str, qmode: str, search: str, placements: int, seed: int, work: Path) -> dict:
@@ -78,7 +81,7 @@ def _run(grid: str, qmode: str, search: str, placements: int, seed: int, work: P
     )
     doc = result.to_dict()
     doc["wall_seconds"] = time.perf_counter() - t0
-    if grid == FIGURE_GRID:
+    if (grid, qmode, search) in FIGURES:
         FIG_DIR.mkdir(parents=True, exist_ok=True)
         write_atomic(FIG_DIR / f"{grid}-{qmode}-{search}.png", result.figure_png())
     work.mkdir(parents=True, exist_ok=True)
