@@ -1126,6 +1126,8 @@ def hosting_capacity(
 
     results: list[PlacementCapacity] = []
     n_load = n_mpv = 0
+    sources: set[str] = set()  # where the MPV profiles came from ("store", "simbench")
+    profile_notes: set[str] = set()
     for r, placement_seed in enumerate(seeds):
         t1 = time.perf_counter()
         cfg = dataclasses.replace(scenario, scenario_id=f"placement {r + 1}", seed=placement_seed)
@@ -1137,6 +1139,10 @@ def hosting_capacity(
             values, res = _ladder(param, scenario, n_load, max_value, resolution)
         run.values = values
         n_mpv = len(run.mpv_cols)
+        info = run.scenario.info
+        sources.add(str(info.get("profile_source", "")))
+        if info.get("profile_note"):
+            profile_notes.add(str(info["profile_note"]))
         caps = {c: run.capacity(c) for c in criteria}
         overall = _overall(caps, values)
         placement = PlacementCapacity(
@@ -1153,7 +1159,7 @@ def hosting_capacity(
         log.info("%s", line)
         if progress is not None:
             progress(line)
-    notes = []
+    notes = [f"MPV profiles: {', '.join(sorted(sources))}", *sorted(profile_notes)]
     if param == "beta":
         notes.append(
             f"beta takes only the values n / {n_load} (one MPV per load bus): the search runs "
