@@ -4,6 +4,8 @@
 >>> study = sim.load_study("examples/study.toml")           # doctest: +SKIP
 >>> result = sim.run_study(study, out="results/demo")       # doctest: +SKIP
 >>> result.metrics                                          # doctest: +SKIP
+>>> hc = sim.hosting_capacity("1-LV-rural2--2-sw", placements=10)   # doctest: +SKIP
+>>> hc.summary()                                            # doctest: +SKIP
 
 The configuration classes load without pandapower; the rest is imported on first use.
 """
@@ -45,6 +47,8 @@ __all__ = [
     "scenario_metrics",
     "ensure_baseline",
     "baseline_study",
+    "hosting_capacity",
+    "HostingCapacityResult",
     "PowerFlowNotConverged",
 ]
 
@@ -62,6 +66,8 @@ _LAZY = {
     "scenario_metrics": "mpvbench.simulate.metrics",
     "ensure_baseline": "mpvbench.simulate.baseline",
     "baseline_study": "mpvbench.simulate.baseline",
+    "hosting_capacity": "mpvbench.simulate.hosting",
+    "HostingCapacityResult": "mpvbench.simulate.hosting",
 }
 
 
