@@ -59,6 +59,9 @@ __all__ = [
     "QControlConfig",
     "BesConfig",
     "NoiseConfig",
+    "LoadsConfig",
+    "PvConfig",
+    "BatteriesConfig",
     "StudyConfig",
     "load_study",
     "study_from_dict",
@@ -146,6 +149,83 @@ class NoiseConfig:
         _raise_if(_check_noise(self))
 
 
+LoadSource = Literal["auto", "simbench", "bdew", "table"]
+BdewProfile = Literal["H0", "G0", "G1", "G2", "G3", "G4", "G5", "G6", "L0", "L1", "L2"]
+GERMAN_STATES = (
+    "BB", "BE", "BW", "BY", "HB", "HE", "HH", "MV", "NI", "NW", "RP", "SH", "SL", "SN", "ST", "TH",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class LoadsConfig:
+    """Load profiles of the study (``[base.loads]``); see :mod:`mpvbench.simulate.loads`.
+
+    ``source``: "auto" (SimBench profiles where the grid has them, else "bdew"), "simbench",
+    "bdew" (BDEW standard load profiles via demandlib) or "table" (a user's per-load table).
+    Energies in [kWh/a], ``full_load_hours`` in [h/a], ``cos_phi`` inductive [-]; file paths are
+    read relative to the working directory (like ``grid``).
+    """
+
+    source: LoadSource = "auto"
+    bdew_profile: BdewProfile = "H0"  # BDEW profile of every load without profile_column
+    profile_column: str | None = None  # column of net.load naming each load's BDEW profile
+    dynamisation: bool = True  # BDEW's dynamisation of H0
+    state: str | None = "BW"  # German state whose public holidays count as Sundays
+    annual_kwh: float | None = None  # one annual energy for every load [kWh/a]
+    energy_column: str | None = None  # column of net.load with each load's annual energy [kWh/a]
+    energy_file: str | None = None  # CSV with columns load, annual_kwh
+    full_load_hours: float | None = None  # p_mw rule; None: the profile's utilisation time
+    table: str | None = None  # CSV/Parquet of per-load profiles (source "table")
+    others: Literal["error", "bdew"] = "error"  # loads the table does not name
+    cos_phi: float | None = None  # None: each load's own q/p in the grid, else 0.95
+
+    def __post_init__(self) -> None:
+        _coerce_fields(self)
+        _raise_if(_check_loads(self))
+
+
+@dataclass(frozen=True)
+class PvConfig:
+    """Household PV already on the feeder (``[base.pv]``); see :mod:`mpvbench.simulate.household_pv`.
+
+    ``systems``: a CSV with one row per PV system (``bus``, ``kwp`` [kWp], ``tilt_deg``,
+    ``azimuth_deg`` [deg, pvlib: 180 = south], optional ``kva`` [kVA] and ``name``), modelled with
+    pvlib at the site (``latitude_deg``, ``longitude_deg`` [deg]) on the ``weather`` basis
+    ("clearsky": pvlib's Ineichen clear sky); or ``table``: given per-sgen profiles (the format of
+    a load table, by sgen name or index).
+    """
+
+    systems: str | None = None
+    table: str | None = None
+    latitude_deg: float = 48.8922  # Pforzheim, the first MPVBench site
+    longitude_deg: float = 8.6946
+    weather: Literal["clearsky"] = "clearsky"
+
+    def __post_init__(self) -> None:
+        _coerce_fields(self)
+        _raise_if(_check_pv(self))
+
+
+@dataclass(frozen=True)
+class BatteriesConfig:
+    """Where the BES units are (``[base.batteries]``); see :func:`mpvbench.simulate.topology.bes_buses`.
+
+    ``placement``: "grid" (the grid's own storages only), "feeder_ends" (one per feeder zone at
+    its load bus farthest from the busbar), "load_buses" (one per load bus) or "buses" (the
+    listed bus indices). Added units have ``p_kw`` [kW] charge and discharge power and
+    ``e_kwh`` [kWh] capacity; the grid's own storages stay.
+    """
+
+    placement: Literal["grid", "feeder_ends", "load_buses", "buses"] = "grid"
+    buses: tuple[int, ...] = ()
+    p_kw: float = 5.0
+    e_kwh: float = 10.0
+
+    def __post_init__(self) -> None:
+        _coerce_fields(self)
+        _raise_if(_check_batteries(self))
+
+
 @dataclass(frozen=True)
 class ScenarioConfig:
     """One simulated scenario: a grid, its MPVs, batteries, strategy and Q control."""
@@ -168,6 +248,9 @@ class ScenarioConfig:
     bes: BesConfig = field(default_factory=BesConfig)
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     pv_at_bes_buses: bool = True  # the paper adds a PV system at every BES bus
+    loads: LoadsConfig = field(default_factory=LoadsConfig)  # load profiles (own feeders)
+    pv: PvConfig = field(default_factory=PvConfig)  # household PV already on the feeder
+    batteries: BatteriesConfig = field(default_factory=BatteriesConfig)  # BES placement
     engine: Engine = "batched"
     # "pide": follow the authors' published code where the paper is silent or differs
     # (mpvbench.simulate.conventions, docs/conventions.md); "mpvbench": mpvbench's own choices
@@ -550,6 +633,12 @@ def _coerce(value: Any, tp: Any, path: str, errors: list[str]) -> Any:
         if value not in choices:
             errors.append(f"{path}: must be one of {list(choices)}, got {value!r}")
         return value
+    if origin is tuple and typing.get_args(tp)[-1:] == (Ellipsis,):
+        item = typing.get_args(tp)[0]
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+            errors.append(f"{path}: must be a list, got {value!r}")
+            return value
+        return tuple(_coerce(v, item, f"{path}[{i}]", errors) for i, v in enumerate(value))
     if origin is tuple:
         args = typing.get_args(tp)
         if (
@@ -684,6 +773,49 @@ def _check_noise(n: NoiseConfig) -> list[str]:
     for name in ("load_sigma", "pv_sigma", "mpv_sigma"):
         _between(errors, n, name, 0.0, None)
     _between(errors, n, "truncate_sigma", 0.0, None, lo_open=True)
+    return errors
+
+
+def _check_loads(c: LoadsConfig) -> list[str]:
+    errors: list[str] = []
+    rules = [k for k in ("annual_kwh", "energy_column", "energy_file") if getattr(c, k) is not None]
+    if len(rules) > 1:
+        errors.append(f"{', '.join(rules)}: give at most one annual-energy rule")
+    if c.full_load_hours is not None and rules:
+        errors.append(f"full_load_hours: applies to the p_mw rule only, not with {rules[0]}")
+    _between(errors, c, "annual_kwh", 0.0, None)
+    _between(errors, c, "full_load_hours", 0.0, 8784.0, lo_open=True)
+    _between(errors, c, "cos_phi", 0.0, 1.0, lo_open=True)
+    if c.state is not None and c.state not in GERMAN_STATES:
+        errors.append(
+            f"state: must be a German state code ({', '.join(GERMAN_STATES)}) or 'none', got {c.state!r}"
+        )
+    if c.source == "table" and not c.table:
+        errors.append("table: source 'table' needs a table file (CSV or Parquet)")
+    if c.table and c.source != "table":
+        errors.append(f"table: is read only with source 'table', not {c.source!r}")
+    return errors
+
+
+def _check_pv(c: PvConfig) -> list[str]:
+    errors: list[str] = []
+    _between(errors, c, "latitude_deg", -90.0, 90.0)
+    _between(errors, c, "longitude_deg", -180.0, 180.0)
+    if c.systems and c.table:
+        errors.append("systems, table: give PV systems to model or their profiles, not both")
+    return errors
+
+
+def _check_batteries(c: BatteriesConfig) -> list[str]:
+    errors: list[str] = []
+    _between(errors, c, "p_kw", 0.0, None, lo_open=True)
+    _between(errors, c, "e_kwh", 0.0, None, lo_open=True)
+    if c.placement == "buses" and not c.buses:
+        errors.append("buses: placement 'buses' needs a list of bus indices")
+    if c.buses and c.placement != "buses":
+        errors.append(f"buses: used only with placement 'buses', not {c.placement!r}")
+    if len(set(c.buses)) != len(c.buses):
+        errors.append(f"buses: a bus is listed twice in {list(c.buses)}")
     return errors
 
 

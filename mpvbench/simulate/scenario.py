@@ -25,12 +25,20 @@ from mpvbench.errors import ConfigError
 from mpvbench.simulate.bes import BesResult, add_pv_at_bes_buses, draw_bes_params
 from mpvbench.simulate.config import ScenarioConfig
 from mpvbench.simulate.engine import ControlledInverters, Injections
+from mpvbench.simulate.feeder import (
+    feeder_profiles,
+    has_simbench_profiles,
+    mpv_reference_net,
+    needs_feeder_profiles,
+    prepare_feeder,
+)
 from mpvbench.simulate.grids import (
     STEP_MINUTES,
     copy_net,
     grid_profiles,
     is_simbench_code,
     load_grid,
+    profile_timestamps,
     set_tap_pos,
     step_index,
 )
@@ -51,6 +59,7 @@ from mpvbench.simulate.placement import (
     penetration,
 )
 from mpvbench.simulate.strategies import dispatch
+from mpvbench.simulate.topology import check_study_grid
 from mpvbench.simulate.zones import feeder_zones
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -140,8 +149,11 @@ def _mpv_per_wp(
     zone_ids = sorted(int(z) for z in mpv["zone"].unique())
     info: dict[str, Any] = {"mpv_fallback_steps": 0}
     need_simbench = bool(zone_ids) or config.profile_source == "simbench"
+    reference, reference_code = mpv_reference_net(net)
+    if reference_code is not None and need_simbench:
+        info["mpv_reference_profiles"] = reference_code
     sim_pool = (
-        simbench_per_wp_profiles(net, start_step=start_step, n_steps=n_t)
+        simbench_per_wp_profiles(reference, start_step=start_step, n_steps=n_t)
         if need_simbench
         else pd.DataFrame(index=pd.RangeIndex(n_t))
     )
@@ -192,17 +204,40 @@ _WINDOW_CACHE_SIZE = 8
 _window_cache: dict[tuple, dict] = {}
 
 
-def _grid_key(grid: str, pv_at_bes_buses: bool, tap_pos: int | None = None) -> tuple:
-    """Cache key of a grid: the SimBench code, or a JSON file's path, size and modification time,
-    with the options that change the template (PV at BES buses, the transformer tap)."""
-    if is_simbench_code(grid):
-        return (grid, pv_at_bes_buses, tap_pos)
-    path = Path(grid)
+def _file_ident(name: str | None) -> tuple | None:
+    """A file's resolved path, size and modification time (None without a file)."""
+    if not name:
+        return None
+    path = Path(name)
     try:
         st = path.stat()
     except OSError:
-        return (grid, pv_at_bes_buses, tap_pos, None)
-    return (str(path.resolve()), pv_at_bes_buses, tap_pos, st.st_size, st.st_mtime_ns)
+        return (name, None)
+    return (str(path.resolve()), st.st_size, st.st_mtime_ns)
+
+
+def _grid_key(
+    grid: str, pv_at_bes_buses: bool, tap_pos: int | None = None, feeder: tuple | None = None
+) -> tuple:
+    """Cache key of a grid: the SimBench code, or a JSON file's path, size and modification time,
+    with the options that change the template (PV at BES buses, the transformer tap, and last the
+    household PV and batteries of :func:`_feeder_key`)."""
+    if is_simbench_code(grid):
+        return (grid, pv_at_bes_buses, tap_pos, feeder)
+    ident = _file_ident(grid)
+    if ident is None or ident[1] is None:
+        return (grid, pv_at_bes_buses, tap_pos, None, feeder)
+    return (ident[0], pv_at_bes_buses, tap_pos, ident[1], ident[2], feeder)
+
+
+def _feeder_key(config: ScenarioConfig) -> tuple:
+    """What of ``config`` changes a grid template: household PV systems, battery placement."""
+    return (config.pv.systems, _file_ident(config.pv.systems), config.batteries)
+
+
+def _config_key(config: ScenarioConfig) -> tuple:
+    """The template cache key of a scenario."""
+    return _grid_key(config.grid, config.pv_at_bes_buses, config.trafo_tap_pos, _feeder_key(config))
 
 
 _prepared_cache: dict[tuple, tuple[Any, pd.Series, list]] = {}
@@ -231,11 +266,7 @@ def prepared_grids(configs: Iterable[ScenarioConfig]) -> dict[tuple, Any]:
     read (SimBench's CSV files take seconds to parse) once per study instead of once per worker.
     Scenarios under the "pide" conventions build their grids their own way and are left out.
     """
-    keys = {
-        _grid_key(c.grid, c.pv_at_bes_buses, c.trafo_tap_pos)
-        for c in configs
-        if c.conventions != "pide"
-    }
+    keys = {_config_key(c) for c in configs if c.conventions != "pide"}
     return {key: _prepared_grid(key) for key in sorted(keys, key=repr)[:_PREPARED_CACHE_SIZE]}
 
 
@@ -247,7 +278,7 @@ def seed_prepared_grids(prepared: dict[tuple, Any]) -> None:
 
 
 def _prepare_grid(key: tuple) -> tuple[Any, pd.Series, list]:
-    grid, pv_at_bes_buses, tap_pos = key[0], key[1], key[2]
+    grid, pv_at_bes_buses, tap_pos, feeder = key[0], key[1], key[2], key[-1]
     net = load_grid(grid)
     if tap_pos is not None:
         set_tap_pos(net, tap_pos)
@@ -256,20 +287,46 @@ def _prepare_grid(key: tuple) -> tuple[Any, pd.Series, list]:
             f"grid {grid!r} already has MPV sgens (a scenario's saved grid?): give the "
             "original grid; MPVs are placed from beta, gamma1 and gamma2"
         )
+    check_study_grid(net, name=f"grid {grid}")
     zones = feeder_zones(net)
+    if feeder is not None:
+        from mpvbench.simulate.config import PvConfig
+
+        pv_systems, _, batteries = feeder
+        prepare_feeder(net, zones, pv=PvConfig(systems=pv_systems), batteries=batteries)
     pv_at_bes = add_pv_at_bes_buses(net) if pv_at_bes_buses else []
     return net, zones, list(pv_at_bes)
 
 
-def _window_profiles(key: tuple, net, n_template_sgen: int, start_step: int, n_steps: int) -> dict:
-    """:func:`grid_profiles` of the template's elements (cached per grid and window), with zero
-    columns for the MPVs that ``net`` appends to the template's sgens (their powers are set from
-    the MPV profiles later)."""
-    wkey = (key, start_step, n_steps)
+def _window_profiles(
+    key: tuple, net, n_template_sgen: int, start_step: int, n_steps: int, config: ScenarioConfig
+) -> dict:
+    """:func:`grid_profiles` of the template's elements (cached per grid, window and the study's
+    load and PV options), or on a grid or study beyond SimBench's profiles
+    :func:`mpvbench.simulate.feeder.feeder_profiles`, with zero columns for the MPVs that ``net``
+    appends to the template's sgens (their powers are set from the MPV profiles later)."""
+    wkey = (key, start_step, n_steps, config.loads, config.pv)
     prof = _window_cache.get(wkey)
     if prof is None:
         template = _prepared_grid(key)[0]
-        prof = grid_profiles(template, start_step=start_step, n_steps=n_steps)
+        simbench = (
+            grid_profiles(template, start_step=start_step, n_steps=n_steps)
+            if has_simbench_profiles(template)
+            else None
+        )
+        if simbench is not None and not needs_feeder_profiles(template, config):
+            every = {
+                "load_source": dict.fromkeys(map(int, template.load.index), "simbench"),
+                "sgen_source": dict.fromkeys(map(int, template.sgen.index), "simbench"),
+            }
+            prof = {**simbench, "info": every}
+        else:
+            stamps = (
+                simbench["timestamps"]
+                if simbench is not None
+                else profile_timestamps()[start_step : start_step + n_steps]
+            )
+            prof = feeder_profiles(template, config, stamps, simbench)
         if len(_window_cache) >= _WINDOW_CACHE_SIZE:
             _window_cache.pop(next(iter(_window_cache)))
         _window_cache[wkey] = prof
@@ -279,6 +336,7 @@ def _window_profiles(key: tuple, net, n_template_sgen: int, start_step: int, n_s
         sgen = np.hstack([sgen, np.zeros((n_steps, n_extra))])
     return {
         "timestamps": prof["timestamps"],
+        "info": dict(prof.get("info", {})),
         "load_p_mw": prof["load_p_mw"].copy(),
         "load_q_mvar": prof["load_q_mvar"].copy(),
         "sgen_p_mw": np.ascontiguousarray(sgen, dtype=float).copy(),
@@ -303,6 +361,19 @@ def _count_sources(mpv: pd.DataFrame, store_pool, assignment, n_t: int) -> dict[
         for name, n in values.items():
             counts[str(name)] = counts.get(str(name), 0) + int(n) * n_mpv
     return counts
+
+
+def _feeder_info(window: dict[str, Any]) -> dict[str, Any]:
+    """Where the loads' and sgens' powers came from, counted (for scenarios.parquet)."""
+    out: dict[str, Any] = {}
+    if "load_source" in window:
+        out["load_sources"] = dict(pd.Series(window["load_source"]).value_counts().sort_index())
+    if "sgen_source" in window:
+        counts = pd.Series(window["sgen_source"]).replace("", "mpv").value_counts().sort_index()
+        out["sgen_sources"] = {k: int(v) for k, v in counts.items() if k != "mpv"}
+    if "annual_kwh" in window:
+        out["load_annual_kwh"] = float(sum(window["annual_kwh"].values()))
+    return out
 
 
 def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
@@ -338,7 +409,7 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
     dt_h = config.step_minutes / 60.0
     rngs = scenario_rngs(config.seed)
     t_start = time.perf_counter()
-    key = _grid_key(config.grid, config.pv_at_bes_buses, config.trafo_tap_pos)
+    key = _config_key(config)
     template, zones, pv_at_bes = _prepared_grid(key)
     net = copy_net(template)
     zones = zones.copy()
@@ -346,12 +417,13 @@ def build_scenario(config: ScenarioConfig, *, store: Any = None) -> Scenario:
     sites = choose_mpv_buses(net, beta=config.beta, rng=rngs["placement"])
     mpv = add_mpvs(net, sites, zones, gamma1_w=config.gamma1_w, gamma2_wp=config.gamma2_wp)
     start_step = step_index(config.start, n_steps=config.n_steps)
-    prof = _window_profiles(key, net, n_template_sgen, start_step, config.n_steps)
+    prof = _window_profiles(key, net, n_template_sgen, start_step, config.n_steps, config)
     timestamps = prof["timestamps"]
     load_p, load_q = prof["load_p_mw"], prof["load_q_mvar"]
     sgen_p = prof["sgen_p_mw"]
 
     per_wp, info = _mpv_per_wp(config, net, mpv, timestamps, start_step, store, rngs)
+    info.update(_feeder_info(prof["info"]))
     gamma2 = float(config.gamma2_wp)
     reached = None
     if config.alpha_target is not None:

@@ -449,12 +449,23 @@ def run_scenario(
             "profile_note": str(info.get("profile_note", "")),
             **{f"mpv_values_{name}": int(n) for name, n in (info.get("mpv_values") or {}).items()},
             "mpv_fallback_steps": int(info.get("mpv_fallback_steps", 0)),
+            "mpv_reference_profiles": str(info.get("mpv_reference_profiles", "")),
+            "load_sources": _counts_text(info.get("load_sources")),
+            "load_annual_kwh": float(info.get("load_annual_kwh", float("nan"))),
+            "sgen_sources": _counts_text(info.get("sgen_sources")),
         },
         metrics=metrics,
         tables=tables,
         grid_json=(lambda: grid_to_json(scenario.net)) if outputs == "all" else None,
         seconds=seconds,
     )
+
+
+def _counts_text(counts: dict | None) -> str:
+    """``"bdew:H0=13, table=2"``: where a scenario's element powers came from ("" if unknown)."""
+    if not counts:
+        return ""
+    return ", ".join(f"{k}={int(v)}" for k, v in sorted(counts.items()))
 
 
 # --- part files of one scenario ---------------------------------------------------------------------
@@ -1053,6 +1064,9 @@ def run_study(
     configs = config.scenarios()
     for grid in sorted({c.grid for c in configs}):
         check_grid(grid)
+    from mpvbench.simulate.feeder import check_study_configs
+
+    check_study_configs(configs)  # slack, buses, radial feeders, options the grid allows
     opened = _open_store(store)
     identity = _identity_doc(config, opened)
     if out is None:
