@@ -119,8 +119,8 @@ def read_pv_systems(path: str | Path, net: pandapowerNet) -> pd.DataFrame:
         raise ConfigError(f"{where}: unknown column {', '.join(extra)}")
     frame = pd.DataFrame({"bus": raw["bus"].astype(str).str.strip()})
     for col in ("kwp", "tilt_deg", "azimuth_deg"):
-        frame[col] = pd.to_numeric(raw[col], errors="coerce")
-    frame["kva"] = pd.to_numeric(raw.get("kva", raw["kwp"]), errors="coerce")
+        frame[col] = pd.to_numeric(raw[col], errors="coerce").astype(float)
+    frame["kva"] = pd.to_numeric(raw.get("kva", raw["kwp"]), errors="coerce").astype(float)
     frame["kva"] = frame["kva"].fillna(frame["kwp"])
     names = raw["name"] if "name" in raw else pd.Series([None] * len(raw))
     frame["name"] = [

@@ -142,7 +142,8 @@ def check_study_grid(net: pandapowerNet, *, name: str = "grid") -> None:
             ]
             problems.append(f"{_listing(labels)}: no such bus in net.bus")
         on = _in_service(df) & ~missing
-        dead = on & ~df["bus"].map(bus_on).fillna(False).astype(bool)
+        bus_ok = df["bus"].map(bus_on.to_dict()).astype("boolean").fillna(False).astype(bool)
+        dead = on & ~bus_ok
         if dead.any():
             labels = [
                 f"{element_label(net, table, int(i))} at bus {df.at[i, 'bus']}"
