@@ -270,7 +270,7 @@ def annual_energy_kwh(
             i = net.load.index[np.flatnonzero(bad)[0]]
             raise ConfigError(
                 f"loads.energy_column: load {i} has {cfg.energy_column} = "
-                f"{net.load.at[i, cfg.energy_column]!r}, not an energy >= 0 [kWh/a]"
+                f"{net.load.at[i, cfg.energy_column]}, not an energy >= 0 [kWh/a]"
             )
         return np.nan_to_num(energy)
     if cfg.annual_kwh is not None:
@@ -313,25 +313,25 @@ def reactive_power_mvar(net: pandapowerNet, p_mw: np.ndarray, cos_phi: float | N
 
 # --- a user's table -------------------------------------------------------------------------------
 
-#: unit of a wide column header -> (quantity, factor to MW or Mvar)
+#: unit of a wide column header -> (quantity, divisor to MW or Mvar)
 _UNITS = {
-    "W": ("p", 1 / W_PER_MW),
-    "kW": ("p", 1 / _KW_PER_MW),
+    "W": ("p", W_PER_MW),
+    "kW": ("p", _KW_PER_MW),
     "MW": ("p", 1.0),
-    "var": ("q", 1 / W_PER_MW),
-    "kvar": ("q", 1 / _KW_PER_MW),
+    "var": ("q", W_PER_MW),
+    "kvar": ("q", _KW_PER_MW),
     "Mvar": ("q", 1.0),
 }
 _LONG_UNITS = {
-    "p_w": ("p", 1 / W_PER_MW),
-    "p_kw": ("p", 1 / _KW_PER_MW),
+    "p_w": ("p", W_PER_MW),
+    "p_kw": ("p", _KW_PER_MW),
     "p_mw": ("p", 1.0),
-    "q_var": ("q", 1 / W_PER_MW),
-    "q_kvar": ("q", 1 / _KW_PER_MW),
+    "q_var": ("q", W_PER_MW),
+    "q_kvar": ("q", _KW_PER_MW),
     "q_mvar": ("q", 1.0),
 }
 _HEADER_RE = re.compile(r"^(?P<name>.*\S)\s*\[(?P<unit>W|kW|MW|var|kvar|Mvar)\]$")
-_OFFSET_RE = re.compile(r"(Z|[+-]\d{2}:?\d{2})$")
+_OFFSET_RE = re.compile(r"(?:Z|[+-]\d{2}:?\d{2})$")
 
 
 def _schema():
@@ -429,9 +429,9 @@ def _to_long(frame: pd.DataFrame, element: str, where: str) -> pd.DataFrame:
                 f"{where}: a long table needs ts, {element} and one of p_w, p_kw, p_mw "
                 f"(optionally one of q_var, q_kvar, q_mvar); found columns {list(frame.columns)}"
             )
-        p = pd.to_numeric(frame[p_cols[0]], errors="coerce") * _LONG_UNITS[p_cols[0]][1]
+        p = pd.to_numeric(frame[p_cols[0]], errors="coerce") / _LONG_UNITS[p_cols[0]][1]
         q = (
-            pd.to_numeric(frame[q_cols[0]], errors="coerce") * _LONG_UNITS[q_cols[0]][1]
+            pd.to_numeric(frame[q_cols[0]], errors="coerce") / _LONG_UNITS[q_cols[0]][1]
             if q_cols
             else pd.Series(np.nan, index=frame.index)
         )
@@ -469,9 +469,9 @@ def _to_long(frame: pd.DataFrame, element: str, where: str) -> pd.DataFrame:
         if "p" not in entry:
             raise ConfigError(f"{where}: {element} {name!r} has reactive but no active power")
         p_col, p_factor = entry["p"]
-        p = pd.to_numeric(frame[p_col], errors="coerce") * p_factor
+        p = pd.to_numeric(frame[p_col], errors="coerce") / p_factor
         if "q" in entry:
-            q = pd.to_numeric(frame[entry["q"][0]], errors="coerce") * entry["q"][1]
+            q = pd.to_numeric(frame[entry["q"][0]], errors="coerce") / entry["q"][1]
         else:
             q = pd.Series(np.nan, index=frame.index)
         parts.append(
@@ -487,6 +487,16 @@ def _to_long(frame: pd.DataFrame, element: str, where: str) -> pd.DataFrame:
             )
         )
     return pd.concat(parts, ignore_index=True)
+
+
+#: what a failed pandera check of a profile table means, in words
+_CHECK_WORDS = {
+    "not_nullable": "is empty or not a number",
+    "finite": "is not a finite number",
+    "on the 15-minute grid": "is not on the 15-minute grid (interval starts at :00, :15, :30, :45)",
+    "field_uniqueness": "appears twice",
+    "multiple_fields_uniqueness": "appears twice for the same element",
+}
 
 
 def _validate(long: pd.DataFrame, where: str) -> None:
@@ -507,8 +517,8 @@ def _validate(long: pd.DataFrame, where: str) -> None:
                 src = long.loc[int(idx)]
                 field = src["column"] if column in ("p_mw", "element") else column
                 messages.append(
-                    f"row {src['row']}, field {field}: {case['failure_case']!r} fails "
-                    f"{case['check']}"
+                    f"row {src['row']}, field {field}: {case['failure_case']!r} "
+                    + _CHECK_WORDS.get(str(case["check"]), f"fails {case['check']}")
                 )
             else:
                 messages.append(f"{column}: {case['check']}")

@@ -63,7 +63,13 @@ def _study(grid: str) -> StudyConfig:
             "n_steps": N_STEPS,
             "beta": 1.0,
             "strategy": "PV-BES-2",
-            "qcontrol": {"mode": "qv", "v1_pu": 0.95, "v2_pu": 0.995, "v3_pu": 1.005, "v4_pu": 1.05},
+            "qcontrol": {
+                "mode": "qv",
+                "v1_pu": 0.95,
+                "v2_pu": 1.0,
+                "v3_pu": 1.0,
+                "v4_pu": 1.05,
+            },
             "loads": {"source": "bdew", "annual_kwh": 3500.0},
             "batteries": {"placement": "feeder_ends", "p_kw": 5.0, "e_kwh": 10.0},
         },
@@ -191,7 +197,9 @@ def test_loads_without_buses_or_supply_are_named():
     net = _tiny()
     pp.create_bus(net, 0.4)
     pp.create_load(net, 4, p_mw=0.001, name="shed")
-    with pytest.raises(ConfigError, match=r"load 1 \('shed'\) at bus 4: not connected to the slack"):
+    with pytest.raises(
+        ConfigError, match=r"load 1 \('shed'\) at bus 4: not connected to the slack"
+    ):
         check_study_grid(net)
 
 
@@ -271,7 +279,11 @@ def test_pv_systems_are_modelled_at_their_buses(tmp_path):
     assert sgen.at[east, "bus"] == 2 and sgen.at[south, "bus"] == 3
     p = scenario.injections.sgen_p_mw
     expected = clearsky_per_kwp_w(
-        scenario.timestamps, latitude_deg=48.8922, longitude_deg=8.6946, tilt_deg=30, azimuth_deg=180
+        scenario.timestamps,
+        latitude_deg=48.8922,
+        longitude_deg=8.6946,
+        tilt_deg=30,
+        azimuth_deg=180,
     )
     np.testing.assert_allclose(p[:, south], expected * 6.0 / 1e6, rtol=1e-12)
     assert p[:, south].max() > 0.6 * 6.0 / 1000  # a clear June day: > 0.6 kW/kWp at noon
