@@ -510,19 +510,25 @@ def _validate(long: pd.DataFrame, where: str) -> None:
     except pa.errors.SchemaErrors as exc:
         cases = exc.failure_cases
         messages = []
-        for _, case in cases.head(8).iterrows():
+        for _, case in cases.head(40).iterrows():
+            if len(messages) >= 8:
+                break
             idx = case.get("index")
             column = case.get("column")
             if idx is not None and not pd.isna(idx) and int(idx) in long.index:
                 src = long.loc[int(idx)]
                 field = src["column"] if column in ("p_mw", "element") else column
-                messages.append(
-                    f"row {src['row']}, field {field}: {case['failure_case']!r} "
-                    + _CHECK_WORDS.get(str(case["check"]), f"fails {case['check']}")
+                value = case["failure_case"]
+                if isinstance(value, pd.Timestamp):
+                    value = value.isoformat()
+                text = f"row {src['row']}, field {field}: {value!r} " + _CHECK_WORDS.get(
+                    str(case["check"]), f"fails {case['check']}"
                 )
+                if text not in messages:
+                    messages.append(text)
             else:
                 messages.append(f"{column}: {case['check']}")
-        more = len(cases) - 8
+        more = len(cases) - len(messages)
         raise ConfigError(
             f"{where}: " + "; ".join(messages) + (f" and {more} more" if more > 0 else "")
         ) from None

@@ -275,7 +275,10 @@ def test_long_tables_with_reactive_power(tmp_path):
             lambda f: f.assign(**{"house 1 [W]": f["house 1 [W]"].where(f.index != 3)}),
             r"row 5, field house 1 \[W\]: nan is empty or not a number",
         ),
-        (lambda f: pd.concat([f, f.iloc[[2]]]), r"row \d+, field ts: .* fails"),
+        (
+            lambda f: pd.concat([f, f.iloc[[2]]]),
+            r"row 4, field ts: '2016-07-20T08:15:00\+00:00' appears twice",
+        ),
         (
             lambda f: f.drop(index=4),
             r"load 0 has no value at 1 of the study's 8 steps \(first 2016-07-20T08:45",
