@@ -16,8 +16,11 @@ from typing import Any
 from mpvbench.errors import PowerFlowNotConverged
 from mpvbench.simulate._numba_cache import ensure_cache_dir
 from mpvbench.simulate.config import (
+    BatteriesConfig,
     BesConfig,
+    LoadsConfig,
     NoiseConfig,
+    PvConfig,
     QControlConfig,
     ScenarioConfig,
     StudyConfig,
@@ -36,6 +39,11 @@ __all__ = [
     "QControlConfig",
     "BesConfig",
     "NoiseConfig",
+    "LoadsConfig",
+    "PvConfig",
+    "BatteriesConfig",
+    "load_grid",
+    "check_study_grid",
     "StudyResult",
     "build_scenario",
     "solve_timeseries",
@@ -58,6 +66,8 @@ _LAZY = {
     "ControlledInverters": "mpvbench.simulate.engine",
     "PowerFlowResult": "mpvbench.simulate.engine",
     "scenario_metrics": "mpvbench.simulate.metrics",
+    "load_grid": "mpvbench.simulate.grids",
+    "check_study_grid": "mpvbench.simulate.topology",
 }
 
 
