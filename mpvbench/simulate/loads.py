@@ -55,6 +55,7 @@ import functools
 import logging
 import math
 import re
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -107,7 +108,10 @@ def _demandlib_year(year: int, state: str | None) -> pd.DataFrame:
     from demandlib import bdew
 
     days = holidays_lib.country_holidays("DE", subdiv=state, years=year)
-    frame = bdew.ElecSlp(year, holidays=dict(days)).get_profiles()
+    # demandlib 0.2 calls warnings.simplefilter("error") while it builds the profiles, which
+    # would turn every later warning of the process into an exception: keep its filters local
+    with warnings.catch_warnings():
+        frame = bdew.ElecSlp(year, holidays=dict(days)).get_profiles()
     return frame.astype(float)
 
 

@@ -70,6 +70,18 @@ def test_the_reference_polynomial_is_bdews():
         assert bdew_dynamisation(day) == pytest.approx(factor, abs=5e-9)
 
 
+def test_building_profiles_leaves_the_warning_filters_alone():
+    """demandlib sets ``warnings.simplefilter("error")`` while it builds a year: not for us."""
+    import warnings
+
+    from mpvbench.simulate.loads import _demandlib_year
+
+    _demandlib_year.cache_clear()
+    before = list(warnings.filters)
+    bdew_power_kw_per_kwh("H0", _day("2015-07-01"), state="BY")
+    assert warnings.filters == before
+
+
 def test_h0_annual_energy_is_exact():
     """Over the UTC steps of the local year 2016 a 3500 kWh/a load draws 3500 kWh (1e-9 relative:
     a sum of 35 136 floats)."""
