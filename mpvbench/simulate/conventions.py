@@ -595,6 +595,9 @@ def build_pide_scenario(config, *, store: Any = None):
             "conventions='pide' uses the code's SimBench MPV profile (mpv_benchmark 'simbench'); "
             "set profile_source to 'simbench' or 'auto'"
         )
+    from mpvbench.simulate.feeder import check_study_configs
+
+    check_study_configs([config])  # SimBench grids and options only
     rngs = scenario_rngs(config.seed)
     vm_rng = np.random.default_rng(
         np.random.SeedSequence(config.seed, spawn_key=(VM_NOISE_SPAWN_KEY,))

@@ -340,3 +340,40 @@ def test_timestamps_of_a_feeder_are_the_study_steps(tmp_path):
     scenario = build_scenario(study.scenarios()[0])
     assert scenario.timestamps[0] == pd.Timestamp(START)
     assert (np.diff(scenario.timestamps.asi8) == 900 * 10**9).all()
+
+
+def test_feeder_options_round_trip_through_the_study_file(tmp_path):
+    from mpvbench.simulate.config import load_study
+
+    study = StudyConfig(
+        base={
+            "loads": {"source": "bdew", "bdew_profile": "G1", "state": "none", "cos_phi": 0.9},
+            "pv": {"systems": "pv.csv", "latitude_deg": 52.5},
+            "batteries": {"placement": "buses", "buses": [4, 7], "p_kw": 3.0},
+        },
+        sweep={"loads.annual_kwh": [2500.0, 4000.0]},
+    )
+    path = tmp_path / "study.toml"
+    path.write_text(study.to_toml(), encoding="utf-8")
+    back = load_study(path)
+    assert back == study
+    assert back.base.loads.state is None and back.base.batteries.buses == (4, 7)
+    assert [s.loads.annual_kwh for s in back.scenarios()] == [2500.0, 4000.0]
+
+
+@pytest.mark.parametrize(
+    ("base", "message"),
+    [
+        ({"loads": {"annual_kwh": 1.0, "energy_column": "e"}}, "at most one annual-energy rule"),
+        ({"loads": {"state": "XY"}}, "loads.state: must be a German state code"),
+        ({"loads": {"bdew_profile": "H1"}}, "loads.bdew_profile: must be one of"),
+        ({"loads": {"source": "table"}}, "loads.table: source 'table' needs a table file"),
+        ({"batteries": {"placement": "buses"}}, "batteries.buses: placement 'buses' needs"),
+        ({"batteries": {"buses": [1]}}, "batteries.buses: used only with placement 'buses'"),
+        ({"batteries": {"p_kw": 0}}, r"batteries.p_kw: must be in \(0, inf\]"),
+        ({"pv": {"systems": "a.csv", "table": "b.csv"}}, "pv.systems, table: give PV systems"),
+    ],
+)
+def test_feeder_options_are_validated(base, message):
+    with pytest.raises(ConfigError, match=message):
+        StudyConfig(base=base)
