@@ -269,6 +269,20 @@ def check_study_configs(configs: Iterable[ScenarioConfig]) -> None:
                     f"conventions 'pide' follows the authors' code on SimBench's own loads, PV "
                     f"and batteries; {', '.join(changed)} cannot be used with it"
                 )
+        elif simbench and config.loads.source in ("auto", "simbench"):
+            unused = [
+                f"loads.{name}"
+                for name in ("annual_kwh", "energy_column", "energy_file", "full_load_hours")
+                if getattr(config.loads, name) is not None
+            ]
+            if config.loads.profile_column or config.loads.bdew_profile != "H0":
+                unused.append("loads.bdew_profile/profile_column")
+            if unused:
+                raise ConfigError(
+                    f"{', '.join(unused)}: grid {config.grid!r} keeps its SimBench load profiles "
+                    f"(loads.source {config.loads.source!r}), which these do not change; set "
+                    "loads.source = 'bdew' to use BDEW profiles instead"
+                )
         elif config.loads.source == "simbench" and not simbench:
             raise ConfigError(
                 f"loads.source 'simbench': grid {config.grid!r} has no SimBench profiles "

@@ -38,7 +38,6 @@ from mpvbench.simulate.grids import (
     grid_profiles,
     is_simbench_code,
     load_grid,
-    profile_timestamps,
     set_tap_pos,
     step_index,
 )
@@ -298,6 +297,17 @@ def _prepare_grid(key: tuple) -> tuple[Any, pd.Series, list]:
     return net, zones, list(pv_at_bes)
 
 
+def _study_steps(start: str, n_steps: int) -> pd.DatetimeIndex:
+    """The study's own UTC steps from ``start`` (a naive start is UTC, as in :func:`step_index`).
+
+    A grid without SimBench profiles runs on these real dates: its loads (BDEW calendar, a
+    user's table) and modelled PV follow them, not SimBench's profile year.
+    """
+    ts = pd.Timestamp(start)
+    ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
+    return pd.date_range(ts, periods=n_steps, freq=f"{STEP_MINUTES}min")
+
+
 def _window_profiles(
     key: tuple, net, n_template_sgen: int, start_step: int, n_steps: int, config: ScenarioConfig
 ) -> dict:
@@ -324,7 +334,7 @@ def _window_profiles(
             stamps = (
                 simbench["timestamps"]
                 if simbench is not None
-                else profile_timestamps()[start_step : start_step + n_steps]
+                else _study_steps(config.start, n_steps)
             )
             prof = feeder_profiles(template, config, stamps, simbench)
         if len(_window_cache) >= _WINDOW_CACHE_SIZE:

@@ -377,3 +377,40 @@ def test_feeder_options_round_trip_through_the_study_file(tmp_path):
 def test_feeder_options_are_validated(base, message):
     with pytest.raises(ConfigError, match=message):
         StudyConfig(base=base)
+
+
+def test_bdew_options_on_simbench_loads_are_not_ignored_in_silence():
+    study = StudyConfig(
+        base={"grid": "1-LV-rural1--0-sw", "n_steps": 4, "loads": {"annual_kwh": 3000}}
+    )
+    with pytest.raises(ConfigError, match="loads.annual_kwh: grid '1-LV-rural1--0-sw' keeps its"):
+        run_study(study, progress=False)
+
+
+def test_bdew_loads_on_a_simbench_grid_keep_its_pv_profiles():
+    """``loads.source = "bdew"`` replaces only the loads of a SimBench grid: every load draws the
+    H0 shape times 3500 kWh/a, every SimBench PV sgen keeps its SimBench profile value."""
+    from mpvbench.simulate.grids import grid_profiles, load_grid, step_index
+    from mpvbench.simulate.loads import bdew_power_kw_per_kwh
+    from mpvbench.simulate.scenario import build_scenario
+
+    code = "1-LV-rural1--0-sw"
+    study = StudyConfig(
+        base={
+            "grid": code,
+            "start": START,
+            "n_steps": 8,
+            "beta": 0.0,
+            "loads": {"source": "bdew", "annual_kwh": 3500.0},
+        }
+    )
+    scenario = build_scenario(study.scenarios()[0])
+    h0 = bdew_power_kw_per_kwh("H0", scenario.timestamps, state="BW") * 3500.0 / 1000.0
+    np.testing.assert_allclose(
+        scenario.injections.load_p_mw, np.tile(h0[:, None], (1, len(scenario.net.load))), rtol=1e-12
+    )
+    net = load_grid(code)
+    ref = grid_profiles(net, start_step=step_index(START, n_steps=8), n_steps=8)
+    n = len(net.sgen)  # the grid's own PV; the PV at BES buses follow (none in configuration 0)
+    np.testing.assert_array_equal(scenario.injections.sgen_p_mw[:, :n], ref["sgen_p_mw"])
+    assert scenario.info["load_sources"] == {"bdew:H0": len(net.load)}
