@@ -414,3 +414,33 @@ def test_bdew_loads_on_a_simbench_grid_keep_its_pv_profiles():
     n = len(net.sgen)  # the grid's own PV; the PV at BES buses follow (none in configuration 0)
     np.testing.assert_array_equal(scenario.injections.sgen_p_mw[:, :n], ref["sgen_p_mw"])
     assert scenario.info["load_sources"] == {"bdew:H0": len(net.load)}
+
+
+def test_pv_profiles_from_a_table_are_used_as_given(tmp_path):
+    """A PV unit of the grid file whose profile the study gives (``pv.table``): its power is the
+    table's kW / 1000 at every step; the unit the table does not name is modelled with pvlib."""
+    from mpvbench.simulate.scenario import build_scenario
+
+    net = _tiny()
+    pp.create_sgen(net, 3, p_mw=0.004, name="roof", type="PV")
+    pp.create_sgen(net, 2, p_mw=0.003, name="garage", type="PV")
+    grid = tmp_path / "tiny.json"
+    pp.to_json(net, str(grid))
+    steps = pd.date_range(START, periods=6, freq="15min")
+    table = tmp_path / "pv.csv"
+    kw = [0.5, 1.25, 2.0, 2.75, 3.5, 3.9]
+    pd.DataFrame({"ts": [s.isoformat() for s in steps], "roof [kW]": kw}).to_csv(table, index=False)
+    study = StudyConfig(
+        base={
+            "grid": str(grid),
+            "start": START,
+            "n_steps": 6,
+            "beta": 0.0,
+            "loads": {"source": "bdew"},
+            "pv": {"table": str(table)},
+        }
+    )
+    scenario = build_scenario(study.scenarios()[0])
+    np.testing.assert_array_equal(scenario.injections.sgen_p_mw[:, 0], np.array(kw) / 1000)
+    assert scenario.info["sgen_sources"] == {"pvlib": 1, "table": 1}
+    assert scenario.injections.sgen_p_mw[:, 1].min() > 0  # mid-morning in July
