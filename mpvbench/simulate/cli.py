@@ -115,7 +115,7 @@ def summary_table(result) -> str:
 
 
 def mpv_sources_lines(result) -> list[str]:
-    """Where the study's MPV values came from (store profile sources, SimBench), as text."""
+    """Where the study's MPV, load and PV values came from (store, SimBench, BDEW, pvlib), as text."""
     sc = result.scenarios
     cols = [c for c in sc.columns if c.startswith("mpv_values_")]
     lines = []
@@ -129,6 +129,13 @@ def mpv_sources_lines(result) -> list[str]:
                 if total[c] > 0
             ]
             lines.append("MPV values: " + ", ".join(parts))
+    for column, label in (("load_sources", "Loads"), ("sgen_sources", "PV")):
+        if column in sc.columns:
+            for text in sorted({str(x) for x in sc[column].dropna() if str(x)}):
+                lines.append(f"{label}: {text}")
+    if "mpv_reference_profiles" in sc.columns:
+        for ref in sorted({str(x) for x in sc["mpv_reference_profiles"].dropna() if str(x)}):
+            lines.append(f"MPV profiles without a store: {ref}")
     if "profile_note" in sc.columns:
         for note in sorted({str(x) for x in sc["profile_note"].dropna() if str(x)}):
             lines.append(f"Warning: {note}")

@@ -444,3 +444,24 @@ def test_pv_profiles_from_a_table_are_used_as_given(tmp_path):
     np.testing.assert_array_equal(scenario.injections.sgen_p_mw[:, 0], np.array(kw) / 1000)
     assert scenario.info["sgen_sources"] == {"pvlib": 1, "table": 1}
     assert scenario.injections.sgen_p_mw[:, 1].min() > 0  # mid-morning in July
+
+
+def test_cli_says_where_the_loads_came_from(tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from mpvbench.cli import cli
+
+    grid = tmp_path / "tiny.json"
+    pp.to_json(_tiny(), str(grid))
+    study = tmp_path / "study.toml"
+    study.write_text(
+        f'[base]\ngrid = "{grid}"\nn_steps = 4\n\n[base.loads]\nsource = "bdew"\n', encoding="utf-8"
+    )
+    monkeypatch.setenv("MPVBENCH_STORE", str(tmp_path / "no-store"))
+    res = CliRunner().invoke(
+        cli,
+        ["simulate", str(study), "--out", str(tmp_path / "out")],
+    )
+    assert res.exit_code == 0, res.output
+    assert "Loads: bdew:H0=1" in res.output
+    assert "MPV profiles without a store: simbench:" in res.output
