@@ -18,8 +18,11 @@ from typing import Any
 from mpvbench.errors import PowerFlowNotConverged
 from mpvbench.simulate._numba_cache import ensure_cache_dir
 from mpvbench.simulate.config import (
+    BatteriesConfig,
     BesConfig,
+    LoadsConfig,
     NoiseConfig,
+    PvConfig,
     QControlConfig,
     ScenarioConfig,
     StudyConfig,
@@ -38,6 +41,11 @@ __all__ = [
     "QControlConfig",
     "BesConfig",
     "NoiseConfig",
+    "LoadsConfig",
+    "PvConfig",
+    "BatteriesConfig",
+    "load_grid",
+    "check_study_grid",
     "StudyResult",
     "build_scenario",
     "solve_timeseries",
@@ -68,6 +76,8 @@ _LAZY = {
     "baseline_study": "mpvbench.simulate.baseline",
     "hosting_capacity": "mpvbench.simulate.hosting",
     "HostingCapacityResult": "mpvbench.simulate.hosting",
+    "load_grid": "mpvbench.simulate.grids",
+    "check_study_grid": "mpvbench.simulate.topology",
 }
 
 

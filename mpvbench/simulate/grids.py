@@ -648,7 +648,10 @@ def grid_profiles(
         if element in net and "profile" in net[element]:
             sub[element] = net[element][net[element]["profile"].notna()]
     # only the window, renumbered: steps may repeat (a 25-hour day mapped onto a 24-hour one)
-    sub["profiles"] = {k: v.iloc[window].reset_index(drop=True) for k, v in profiles.items()}
+    # (a table without rows, e.g. the storage profiles of a grid without storage, stays empty)
+    sub["profiles"] = {
+        k: v.iloc[window].reset_index(drop=True) if len(v) else v for k, v in profiles.items()
+    }
     absolute = simbench.get_absolute_values(sub, profiles_instead_of_study_cases=True)
 
     def table(element: str, column: str) -> np.ndarray:

@@ -168,3 +168,17 @@ def test_grid_profiles_keep_static_value_of_elements_without_profile():
     assert (prof["sgen_p_mw"][:, col] == 0.0012).all()
     with pytest.raises(ConfigError, match="outside"):
         grid_profiles(net, start_step=N_PROFILE_STEPS - 1, n_steps=2)
+
+
+def test_grid_profiles_on_mapped_steps_of_a_grid_without_storage():
+    """A ``--0-sw`` grid has a storage profile table without rows; profiles on the calendar
+    rule's steps (2024 dates) are the same products as on the 2016 window they map to."""
+    net = load_grid("1-LV-rural1--0-sw")
+    assert len(net.profiles["storage"]) == 0
+    stamps, steps = study_steps("2024-07-17T10:00+02:00", n_steps=8)
+    mapped = grid_profiles(net, steps=steps)
+    window = grid_profiles(net, start_step=int(steps[0]), n_steps=8)
+    assert (np.diff(steps) == 1).all()
+    np.testing.assert_array_equal(mapped["load_p_mw"], window["load_p_mw"])
+    np.testing.assert_array_equal(mapped["sgen_p_mw"], window["sgen_p_mw"])
+    assert mapped["storage_p_mw"].shape == (8, 0)
