@@ -201,6 +201,9 @@ def case2_section(folders) -> tuple[str, dict]:
             "vmin": float(vmin.min()),
             "vmax": float(vmax.max()),
             "vmean": vmean.rename(index=dict(zip(t["scenario_id"], t["qcontrol.mode"]))),
+            "vm_paper": t.set_index("qcontrol.mode")["paper_vm_pu"],
+            "q_der": t.set_index("qcontrol.mode")["q_pv_mvarh"]
+            + t.set_index("qcontrol.mode")["q_bes_mvarh"],
         }
     return _md(pd.DataFrame(rows)) + "\n\n" + "\n\n".join(out), facts
 
@@ -325,6 +328,13 @@ def write_doc(folders, *, case1_steps: int) -> None:
             f"{PAPER['pv_pen_case1']} | {_range(t['alpha_pide'], 2)} / "
             f"{_range(t['pv_penetration_pide'], 2)} as coded | - |\n"
         )
+    year_note = (
+        'With `--case1-year` (run for this version) two "pide" case-1 points also run on the '
+        "code's whole year and on 100 days from 1 June."
+        if year_rows
+        else 'The "pide" case-1 points on the code\'s whole year and on 100 days from 1 June '
+        "(`--case1-year`) were not run for this version."
+    )
     long_text = ""
     if "pide-year" in f1 and "pide-summer" in f1:
         y, su = f1["pide-year"], f1["pide-summer"]
@@ -372,9 +382,26 @@ Carlo runs); **case 1 on a reduced sweep** - beta 0, 50, 100 %, gamma1 600/800/1
 800 and 2000 Wp (18 of the 60 "pide" or 132 "mpvbench" sweep points) - and, under "pide", on
 **{case1_steps} steps from day 180** instead of the code's 35 130 steps ({timing}); under
 "mpvbench" case 1
-keeps its 100 days from 1 June. With `--case1-year` (run for this version) two "pide" case-1
-points also run on the code's whole year and on 100 days from 1 June. Grid `1-LV-rural1--2-sw`,
+keeps its 100 days from 1 June. {year_note} Grid `1-LV-rural1--2-sw`,
 SimBench PV profiles (no store).
+
+## Transformer taps (changed in this version)
+
+SimBench sets the MV/LV transformer of `1-LV-rural1--2-sw` at tap +1 (2.5 % per step on the HV
+side: the LV side sits at 1/1.025 of its neutral-tap voltage). pandapower >= 3 applies a tap only
+where `tap_changer_type` is set, and simbench's converter leaves it empty, so earlier versions of
+this comparison ran every grid at neutral tap: all voltages of cases 2-3 were 0.023-0.027 pu too
+high (case 2, "pide", Q(V): VM 1.0561 pu and 0.382 Mvarh of DER reactive power, the inverters
+pushed out of their dead band). mpvbench now sets the type by pandapower's own rule
+([conventions.md](conventions.md), section 0). Case 2 under "pide" now gives VM
+{p["vm_paper"]["qv"]:.4f} (Q(V)), {p["vm_paper"]["cosphi_p"]:.4f} (cos phi(P)),
+{p["vm_paper"]["fixed_cosphi"]:.4f} (fixed cos phi) and {p["vm_paper"]["none"]:.4f} pu (none) with
+{p["q_der"]["qv"]:.3f} / {p["q_der"]["cosphi_p"]:.3f} / {p["q_der"]["fixed_cosphi"]:.3f} Mvarh of
+DER reactive power. The witness that does not share the defect - the published code itself
+(KIT-IAI/PIDE, run by hand on its pinned pandapower 2.14.5, which applies the tap; case 2, day
+180, two Monte Carlo runs) - gives VM 1.0308, 1.0289, 1.0000 and 1.0337 pu and 0.048 / 0.062 /
+0.774 Mvarh: the same figures to a few 0.001 pu (its mean over Monte Carlo runs against one
+realisation here).
 
 ## Summary
 
