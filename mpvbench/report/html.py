@@ -502,6 +502,63 @@ def _metrics_html(ctx: ReportContext) -> list[str]:
     return ["<h2>Metrics</h2>", f'<p class="note">{_e(note)}</p>', *rows]
 
 
+#: the metrics whose Monte Carlo spread the report tables per sweep point
+SPREAD_COLUMNS = (
+    "alpha",
+    "vm_max_pu",
+    "vde4105_rise_max_pu",
+    "line_loading_max_percent",
+    "trafo_loading_max_percent",
+    "reverse_flow_mwh",
+    "gl_mwh",
+)
+
+
+def _spread_html(ctx: ReportContext) -> list[str]:
+    """Per sweep point, the mean and 5th-95th percentile of the main metrics over the repeats."""
+    result = ctx.result
+    if int(getattr(result.config, "repeats", 1)) <= 1:
+        return []
+    spread = result.summary()
+    swept = [k for k in result.config.sweep if k in spread.columns]
+    names = [c for c in SPREAD_COLUMNS if c in set(spread["metric"]) and c not in swept]
+    spread = spread[spread["metric"].isin(names)]
+    if spread.empty:
+        return []
+    head = []
+    for c in [*swept, *names]:
+        name, unit = COLUMN_LABELS.get(c, (c, ""))
+        unit_html = f'<br><span class="unit">[{_e(unit)}]</span>' if unit else ""
+        head.append(f'<th title="{_e(c)}">{_e(name)}{unit_html}</th>')
+    rows = ['<div class="wide"><table class="metrics"><tr>' + "".join(head) + "</tr>"]
+    for _, part in spread.groupby("point", sort=True):
+        by = part.set_index("metric")
+        cells = [_cell(part.iloc[0][k]) for k in swept]
+        for c in names:
+            if c not in by.index or int(by.at[c, "n"]) == 0:
+                cells.append("<td></td>")
+                continue
+            r = by.loc[c]
+            cells.append(
+                f'<td>{float(r["mean"]):.4g}<br><span class="unit">'
+                f"{float(r['p5']):.4g} - {float(r['p95']):.4g}</span></td>"
+            )
+        rows.append("<tr>" + "".join(cells) + "</tr>")
+    rows.append("</table></div>")
+    n = int(spread["n"].max())
+    note = (
+        f"Each sweep point ran {result.config.repeats} times with independent seeded placements, "
+        "battery parameters and noise: the mean and, below it, the 5th - 95th percentile over "
+        f"the repetitions (up to {n} finite values; linear interpolation). Every metric's spread "
+        "is in summary.parquet."
+    )
+    return [
+        "<h2>Spread over the Monte Carlo repetitions</h2>",
+        f'<p class="note">{_e(note)}</p>',
+        *rows,
+    ]
+
+
 def _sources_html(table: pd.DataFrame) -> list[str]:
     parts = ["<h2>MPV data sources</h2>"]
     source_cols = [c for c in ("profile_source_used", "mpv_fallback_steps") if c in table]
@@ -667,6 +724,7 @@ def build_report(
     else:
         parts.append('<p class="note">No per-step tables in this folder (outputs = "metrics").</p>')
 
+    parts.extend(_spread_html(ctx))
     parts.extend(_metrics_html(ctx))
     parts.extend(_sources_html(ctx.table))
     parts.extend(_paper_figures(ctx))

@@ -8,6 +8,16 @@ from pathlib import Path
 import click
 
 #: metrics shown in the summary table, in this order (when present)
+#: the metrics whose spread ``simulate`` prints per sweep point when a study repeats its points
+SPREAD_COLUMNS = (
+    "alpha",
+    "vm_max_pu",
+    "line_loading_max_percent",
+    "trafo_loading_max_percent",
+    "gl_mwh",
+    "reverse_flow_mwh",
+)
+
 SUMMARY_COLUMNS = (
     "alpha",
     "alpha_pide",
@@ -114,6 +124,30 @@ def summary_table(result) -> str:
         return table[cols].to_string(index=False, float_format=lambda x: f"{x:.4g}")
 
 
+def spread_table(result) -> str:
+    """Per sweep point the main metrics' mean and 5th-95th percentile over the repetitions."""
+    import pandas as pd
+
+    spread = result.summary()
+    swept = [k for k in result.config.sweep if k in spread.columns]
+    names = [c for c in SPREAD_COLUMNS if c in set(spread["metric"]) and c not in swept]
+    spread = spread[spread["metric"].isin(names) & (spread["n"] > 0)]
+
+    def text(r) -> str:
+        return f"{r['mean']:.4g} ({r['p5']:.4g}-{r['p95']:.4g})"
+
+    cells = spread.assign(value=spread.apply(text, axis=1))
+    table = cells.pivot(index=["point", *swept], columns="metric", values="value")
+    table = table[[c for c in names if c in table.columns]].reset_index().drop(columns="point")
+    n = int(spread["n"].max()) if len(spread) else 0
+    with pd.option_context("display.max_columns", None, "display.width", 250):
+        head = (
+            f"mean (5th-95th percentile) over {n} repetitions per sweep point; every metric's "
+            f"spread in {result.path / 'summary.parquet' if result.path else 'result.summary()'}\n"
+        )
+        return head + table.to_string(index=False)
+
+
 def mpv_sources_lines(result) -> list[str]:
     """Where the study's MPV, load and PV values came from (store, SimBench, BDEW, pvlib), as text."""
     sc = result.scenarios
@@ -172,6 +206,13 @@ def mpv_sources_lines(result) -> list[str]:
     help="Re-run the study of this results folder (its study.toml, as run) on --store; the "
     "results go to --out [default: RESULTS_DIR-rerun-<first 8 hex of the new profiles hash>].",
 )
+@click.option(
+    "--repeats",
+    type=click.IntRange(min=1),
+    help="Monte Carlo repetitions of every sweep point (independent seeded placements, BES "
+    "parameters and noise; the paper's code runs 100) [default: the study's setting]; with "
+    "more than one, summary.parquet holds each metric's mean and 5th/95th percentile per point.",
+)
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option(
     "--outputs",
@@ -204,6 +245,7 @@ def simulate_command(
     store_path,
     out,
     rerun_dir,
+    repeats,
     workers,
     outputs,
     scheduler,
@@ -233,6 +275,7 @@ def simulate_command(
       mpvbench simulate examples/study.toml --scheduler tcp://10.0.0.5:8786
       mpvbench simulate --case 2 --out results/case2
       mpvbench simulate --case 1 --steps 96 --workers 2 --outputs metrics
+      mpvbench simulate --case 1 --repeats 100 --workers 2 --outputs metrics
       mpvbench simulate --case 2 --conventions pide --out results/case2-pide
       mpvbench simulate --rerun results/demo --store store-2024-09 --out results/demo-2024-09
     """
@@ -243,9 +286,9 @@ def simulate_command(
     if rerun_dir is not None:
         if study is not None or case is not None:
             raise click.UsageError("--rerun takes the study from RESULTS_DIR: drop STUDY/--case")
-        if steps is not None or conventions is not None:
+        if steps is not None or conventions is not None or repeats is not None:
             raise click.UsageError(
-                "--rerun runs the study as it was run: drop --steps/--conventions"
+                "--rerun runs the study as it was run: drop --steps/--conventions/--repeats"
             )
         if not store_path:
             raise click.UsageError("--rerun needs the --store to run the study on")
@@ -263,6 +306,8 @@ def simulate_command(
             )
     if steps is not None:
         config = dataclasses.replace(config, base=dataclasses.replace(config.base, n_steps=steps))
+    if repeats is not None:
+        config = dataclasses.replace(config, repeats=repeats)
     needed = any(s.profile_source == "store" for s in config.scenarios())
     store = _resolve_store(store_path, needed=needed)
     if rerun_dir is not None:
@@ -280,7 +325,7 @@ def simulate_command(
         overwrite=overwrite,
         resume=True if resume else None,
     )
-    click.echo(summary_table(result))
+    click.echo(summary_table(result) if result.config.repeats == 1 else spread_table(result))
     for line in mpv_sources_lines(result):
         click.echo(line, err=True)
     if result.n_computed == 0:

@@ -15,6 +15,10 @@ Results folder
     of store steps filled from SimBench profiles (``mpv_fallback_steps``, summed over zones).
 ``metrics.parquet``
     One row per scenario, the columns of :mod:`mpvbench.simulate.metrics`.
+``summary.parquet``
+    Only with ``repeats`` > 1: per sweep point and metric the spread over the repetitions
+    (``point``, the swept parameters, ``metric, n, mean, std, min, p5, p50, p95, max``;
+    :mod:`mpvbench.simulate.summary`).
 ``bus.parquet``
     ``scenario_id, step, ts, bus, vm_pu, va_degree, zone`` for every bus and step.
 ``line.parquet``
@@ -637,6 +641,23 @@ class StudyResult:
     def zones(self) -> pd.DataFrame:
         return self.table("zones")
 
+    def summary(self) -> pd.DataFrame:
+        """The Monte Carlo spread of every metric per sweep point (``summary.parquet``).
+
+        Returns
+        -------
+        DataFrame
+            One row per sweep point and metric: ``point``, the swept parameters, ``metric``,
+            ``n``, ``mean``, ``std``, ``min``, ``p5``, ``p50``, ``p95``, ``max``
+            (:func:`mpvbench.simulate.summary.point_summary`; computed from the metrics when the
+            folder has no ``summary.parquet``, e.g. a study with ``repeats = 1``).
+        """
+        from mpvbench.simulate.summary import point_summary
+
+        if self.path is not None and (self.path / "summary.parquet").is_file():
+            return pd.read_parquet(self.path / "summary.parquet")
+        return point_summary(self.config, self.scenarios, self.metrics)
+
     def grid(self, scenario_id: str):
         """The saved pandapower grid of a scenario (needs a results folder)."""
         from mpvbench.simulate.grids import load_grid
@@ -691,6 +712,7 @@ _RUN_DIR = ".run"  # the unfinished run inside a results folder
 _RESULT_ENTRIES = (
     "scenarios.parquet",
     "metrics.parquet",
+    "summary.parquet",
     *(f"{n}.parquet" for n in TABLE_SCHEMAS),
     "study.toml",
     "run.json",
@@ -893,6 +915,11 @@ def _assemble(
             metrics.append(summary["metrics"])
         pd.DataFrame(rows).to_parquet(final / "scenarios.parquet", index=False)
         pd.DataFrame(metrics).to_parquet(final / "metrics.parquet", index=False)
+        if config.repeats > 1:
+            from mpvbench.simulate.summary import point_summary
+
+            spread = point_summary(config, pd.DataFrame(rows), pd.DataFrame(metrics))
+            spread.to_parquet(final / "summary.parquet", index=False)
         if config.outputs == "all":
             (final / "grids").mkdir()
             for cfg in configs:

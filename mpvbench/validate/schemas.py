@@ -516,6 +516,33 @@ RESULT_SCHEMAS: dict[str, pa.DataFrameSchema] = {
         "",
         "Per step: the SimBench profile step its loads, PV and storage profiles come from.",
     ),
+    "summary": pa.DataFrameSchema(
+        {
+            "point": _col("Int64", "Sweep point, from 0 in the study's order [-].", _INDEX),
+            "metric": _text("A numeric column of metrics.parquet."),
+            "n": _col("Int64", "Repetitions with a finite value [-].", pa.Check.ge(0)),
+            **{
+                stat: _col(
+                    "float64",
+                    f"{label} over the repetitions [the metric's unit]; NaN without values.",
+                    nullable=True,
+                )
+                for stat, label in (
+                    ("mean", "Mean"),
+                    ("std", "Standard deviation (ddof 1)"),
+                    ("min", "Minimum"),
+                    ("p5", "5th percentile"),
+                    ("p50", "Median"),
+                    ("p95", "95th percentile"),
+                    ("max", "Maximum"),
+                )
+            },
+        },
+        unique=["point", "metric"],
+        strict=False,  # the swept parameters' columns come between point and metric
+        name="summary",
+        description="Per sweep point and metric: the spread over the Monte Carlo repetitions.",
+    ),
 }
 
 
