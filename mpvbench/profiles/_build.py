@@ -13,17 +13,29 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 
 from mpvbench import __version__, _schema
 from mpvbench.errors import ConfigError, StoreError
-from mpvbench.profiles._fill import MEASURED, MISSING, NEIGHBOUR_MAX_KM, Sibling, fill_gaps
-from mpvbench.profiles._potential import PotentialSystem, potential_ac_w
+from mpvbench.profiles._fill import (
+    MEASURED,
+    NEIGHBOUR_MAX_KM,
+    Sibling,
+    constrain_to_counter,
+    fill_gaps,
+)
+from mpvbench.profiles._potential import PotentialSystem, potentials_ac_w
 from mpvbench.profiles._resample import (
     COUNTER_MAX_W,
     SPACING_DAYS,
+    counter_energy,
+    counter_pairs,
     max_span_s,
     resample_spans,
+    spread_spans,
 )
+from mpvbench.profiles._summary import summarise, system_lines, warnings_of
+from mpvbench.validate.checks import EXCLUDING_CHECKS, INVALIDATING_CHECKS
 
 __all__ = [
     "INVALIDATING_CHECKS",
@@ -40,19 +52,15 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: checks whose flagged readings are gaps for ``p_w``, in the order that names a fill's reason
-#: (``sensor_offline`` concerns the temperature only and leaves ``p_w`` alone)
-INVALIDATING_CHECKS = (
-    "outage",
-    "stuck",
-    "spike",
-    "negative_power",
-    "night_production",
-    "not_commissioned",
-    "decommissioned",
-)
-#: checks whose periods are never filled (the system was not there)
-EXCLUDING_CHECKS = ("not_commissioned", "decommissioned")
+#: checks whose readings' counters may not bound a gap fill, beside the invalidating ones
+COUNTER_UNTRUSTED_CHECKS = ("clock_jump",)
+#: the ``fill_reason`` of a gap whose fill is scaled to the meter's counter across it
+COUNTER_FILL_REASON = "gap+counter"
+#: columns of the summary table printed above the per-system lines
+TABLE_COLUMNS = (
+    "system_id", "intervals", "measured", "interpolated", "modelled", "missing",
+    "flagged_readings", "e_kwh",
+)  # fmt: skip
 #: days of readings held in memory at once per system
 CHUNK_DAYS = 31
 #: a counter increment above this multiple of the inverter rating is not plausible [-]
@@ -96,9 +104,19 @@ class SystemIntervals:
     reason : array of str
         The highest-priority invalidating check flagged in the interval, else ``"gap"``.
     excluded : array of bool
-        Inside a ``not_commissioned`` or ``decommissioned`` period.
+        Inside a period of :data:`EXCLUDING_CHECKS` (not commissioned, decommissioned, a meter
+        counting generation as negative).
     flagged_readings : int
         Readings whose ``p_w`` a flag invalidated.
+    counter_e_wh, counter_covered_s : arrays, optional
+        The meter's counter energy [Wh] per interval and the time its spans cover [s]
+        (:func:`mpvbench.profiles._resample.counter_energy`, gaps included); None without a
+        counter.
+    counter_gaps : (t0_ns, t1_ns, de_wh), optional
+        Counter spans across gaps whose readings are valid, with a plausible increase: the
+        gap fill is scaled to them.
+    readings : int
+        Readings of the system.
     """
 
     system_id: str
@@ -108,6 +126,10 @@ class SystemIntervals:
     reason: np.ndarray
     excluded: np.ndarray
     flagged_readings: int = 0
+    counter_e_wh: np.ndarray | None = None
+    counter_covered_s: np.ndarray | None = None
+    counter_gaps: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    readings: int = 0
 
 
 def _flag_periods(flags: pd.DataFrame | None, system_id: str) -> pd.DataFrame:
@@ -121,6 +143,49 @@ def _flag_periods(flags: pd.DataFrame | None, system_id: str) -> pd.DataFrame:
             "check": f["check"].to_numpy(dtype=str),
         }
     )
+
+
+def _untrusted_periods(flags: pd.DataFrame | None, system_id: str) -> pd.DataFrame:
+    """Periods whose readings' counters may not bound a gap: invalidating flags and clock jumps
+    (a reading stamped an hour off puts its counter at the wrong time)."""
+    if flags is None or flags.empty:
+        return pd.DataFrame(columns=["start_ns", "end_ns", "check"])
+    f = flags[
+        (flags["system_id"] == system_id)
+        & flags["check"].isin((*INVALIDATING_CHECKS, *COUNTER_UNTRUSTED_CHECKS))
+    ]
+    return pd.DataFrame(
+        {
+            "start_ns": pd.DatetimeIndex(f["start"]).as_unit("ns").asi8,
+            "end_ns": pd.DatetimeIndex(f["end"]).as_unit("ns").asi8,
+            "check": f["check"].to_numpy(dtype=str),
+        }
+    )
+
+
+def _trusted_gaps(
+    t0: np.ndarray,
+    t1: np.ndarray,
+    de: np.ndarray,
+    untrusted: pd.DataFrame,
+    counter_max_w: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The counter spans across gaps that may bound a fill: both readings trusted, the
+    increase not negative (a reset or rollover) and at most ``counter_max_w`` on average."""
+    if len(t0) == 0:
+        return t0, t1, de
+    bad = _invalid_mask_at(t0, untrusted) | _invalid_mask_at(t1, untrusted)
+    dt_h = (t1 - t0) / _NS / 3600.0
+    ok = ~bad & (de >= 0.0) & (de <= counter_max_w * dt_h)
+    return t0[ok], t1[ok], de[ok]
+
+
+def _invalid_mask_at(ts_ns: np.ndarray, periods: pd.DataFrame) -> np.ndarray:
+    """:func:`_invalid_mask` for stamps that need not be sorted."""
+    order = np.argsort(ts_ns, kind="stable")
+    out = np.empty(len(ts_ns), dtype=bool)
+    out[order] = _invalid_mask(np.asarray(ts_ns)[order], periods)
+    return out
 
 
 def _invalid_mask(ts_ns: np.ndarray, periods: pd.DataFrame) -> np.ndarray:
@@ -239,7 +304,28 @@ def resample_system(
         counter_max_w=counter_max_w,
     )
     reason, excluded = _interval_reasons(starts, resolution_s, periods)
-    return SystemIntervals(system_id, starts, e_wh, covered, reason, excluded, int(invalid.sum()))
+    counter_e = counter_cov = gaps = None
+    if np.isfinite(e).any():
+        counter_e, counter_cov = counter_energy(ts_ns, e, bounds, at_most_s=span)
+        g0, g1, gde = counter_pairs(ts_ns, e, longer_than_s=span)
+        ge, gc = _spread_gaps(bounds, g0, g1, gde)
+        counter_e, counter_cov = counter_e + ge, counter_cov + gc
+        gaps = _trusted_gaps(g0, g1, gde, _untrusted_periods(flags, system_id), counter_max_w)
+    return SystemIntervals(
+        system_id, starts, e_wh, covered, reason, excluded, int(invalid.sum()),
+        counter_e, counter_cov, gaps, len(ts_ns),
+    )  # fmt: skip
+
+
+def _spread_gaps(
+    bounds_ns: np.ndarray, t0: np.ndarray, t1: np.ndarray, de: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The counter's energy and covered time per interval of its spans across gaps."""
+    keep = de >= 0.0
+    origin = int(bounds_ns[0])
+    return spread_spans(
+        (bounds_ns - origin) / _NS, (t0[keep] - origin) / _NS, (t1[keep] - origin) / _NS, de[keep]
+    )
 
 
 @dataclass
@@ -251,6 +337,7 @@ class _Prepared:
     notes: list[str]
     latitude_deg: float | None = None
     longitude_deg: float | None = None
+    potential_unclipped_w: np.ndarray | None = None
 
 
 def _distance_km(a: _Prepared, b: _Prepared) -> float:
@@ -272,7 +359,12 @@ def _on_intervals(other: _Prepared, starts_ns: np.ndarray, res_s: float) -> Sibl
     oiv = other.intervals
     full = oiv.covered_s >= res_s - 1e-6
     p_other = pd.Series(np.where(full, oiv.e_wh / (res_s / 3600.0), np.nan), index=oiv.starts_ns)
-    pot_other = pd.Series(other.potential_w, index=oiv.starts_ns)
+    unclipped = (
+        other.potential_unclipped_w
+        if other.potential_unclipped_w is not None
+        else other.potential_w
+    )
+    pot_other = pd.Series(unclipped, index=oiv.starts_ns)
     return Sibling(
         oiv.system_id,
         p_other.reindex(starts_ns).to_numpy(),
@@ -321,7 +413,7 @@ def fill_systems(
         row = rows.get(iv.system_id, {})
         ps = PotentialSystem.from_row(row) if fill == "pvlib" else None
         sys_notes: list[str] = []
-        pot = None
+        pot = pot_u = None
         if fill == "pvlib":
             if ps is None:
                 sys_notes.append("no coordinates: no clear-sky potential, only short gaps filled")
@@ -332,10 +424,10 @@ def fill_systems(
                     ps.pdc0_w, ps.ac_power_w, int(iv.starts_ns[0]), len(iv.starts_ns),
                 )  # fmt: skip
                 if key not in cache:
-                    cache[key] = potential_ac_w(
+                    cache[key] = potentials_ac_w(
                         ps, pd.DatetimeIndex(iv.starts_ns, tz="UTC"), resolution_s
                     )
-                pot = cache[key]
+                pot, pot_u = cache[key]
         ac = ps.ac_power_w if ps is not None else _counter_max_w(row) / COUNTER_RATING_FACTOR
         site = row.get("site")
         site = None if site is None or (isinstance(site, float) and np.isnan(site)) else str(site)
@@ -347,6 +439,7 @@ def fill_systems(
             sys_notes,
             ps.latitude_deg if ps is not None else None,
             ps.longitude_deg if ps is not None else None,
+            pot_u,
         )
         for note in sys_notes:
             notes.append(f"{iv.system_id}: {note}")
@@ -381,8 +474,22 @@ def fill_systems(
             siblings=siblings,
             neighbours=neighbours,
             fill=fill == "pvlib",
+            potential_unclipped_w=prep.potential_unclipped_w,
         )
+        if fill == "pvlib" and iv.counter_gaps is not None:
+            constrain_to_counter(
+                result,
+                iv.e_wh,
+                iv.covered_s,
+                prep.potential_w,
+                starts_ns=iv.starts_ns,
+                resolution_s=res_s,
+                gaps=iv.counter_gaps,
+                excluded=iv.excluded,
+            )
         reason = np.where(result.source == MEASURED, None, iv.reason).astype(object)
+        if result.counter is not None:
+            reason[result.counter & (reason == GAP)] = COUNTER_FILL_REASON
         frames.append(
             pd.DataFrame(
                 {
@@ -467,7 +574,9 @@ class ProfileBuild:
     resolution_s : float
     fill : str
     summary : DataFrame
-        One row per system: intervals per source, flagged readings, energy [kWh].
+        One row per system: intervals per source, flagged readings, energy [kWh], the shares
+        measured, filled and missing, and the counter's energy beside the profile's
+        (:func:`mpvbench.profiles._summary.summarise`).
     notes : list of str
         Defaults and fallbacks used (also logged).
     flags_used : int
@@ -487,8 +596,12 @@ class ProfileBuild:
     def __str__(self) -> str:
         lines = []
         if not self.summary.empty:
-            lines.append(self.summary.to_string(index=False))
+            cols = [c for c in TABLE_COLUMNS if c in self.summary]
+            lines.append(self.summary[cols].to_string(index=False))
         lines.extend(f"note: {n}" for n in self.notes)
+        if not self.summary.empty and "readings" in self.summary:
+            lines.append("per system:")
+            lines.extend(system_lines(self.summary))
         state = "written" if self.written else "unchanged (the store already holds this build)"
         lines.append(
             f"profiles {self.profile_id}: {len(self.summary)} systems, "
@@ -573,8 +686,10 @@ def _resample_from_store(
     res_ns = int(resolution_s * _NS)
     per_chunk = max(1, int(chunk_days * 86400 // resolution_s))
     pad_ns = int((max(span, iv_max) + 1.0) * _NS)  # spans reaching into the chunk
-    e_parts, c_parts = [], []
+    e_parts, c_parts, ce_parts, cc_parts = [], [], [], []
     flagged = 0
+    n_readings = 0
+    has_counter = bool(extent.get("n_counter", 0))
     for k in range(0, len(starts), per_chunk):
         c_starts = starts[k : k + per_chunk]
         bounds = np.append(c_starts, c_starts[-1] + res_ns)
@@ -600,38 +715,47 @@ def _resample_from_store(
         )
         e_parts.append(e_c)
         c_parts.append(c_c)
+        n_readings += int(inside.sum())
+        if has_counter:
+            ce, cc = counter_energy(ts_ns, e, bounds, at_most_s=span)
+            ce_parts.append(ce)
+            cc_parts.append(cc)
         del df, ts_ns, p, e, iv
+    counter_e = counter_cov = gaps = None
+    if has_counter:
+        g0, g1, gde = _counter_gaps_from_store(store, system_id, span)
+        bounds = np.append(starts, starts[-1] + res_ns)
+        ge, gc = _spread_gaps(bounds, g0, g1, gde)
+        counter_e = np.concatenate(ce_parts) + ge
+        counter_cov = np.concatenate(cc_parts) + gc
+        gaps = _trusted_gaps(g0, g1, gde, _untrusted_periods(flags, system_id), counter_max_w)
     return SystemIntervals(
-        system_id,
-        starts,
-        np.concatenate(e_parts),
-        np.concatenate(c_parts),
-        reason,
-        excluded,
-        flagged,
-    )
+        system_id, starts, np.concatenate(e_parts), np.concatenate(c_parts), reason, excluded,
+        flagged, counter_e, counter_cov, gaps, n_readings,
+    )  # fmt: skip
 
 
-def _summary(profiles: pd.DataFrame, intervals: Sequence[SystemIntervals]) -> pd.DataFrame:
-    counts = (
-        profiles.groupby(["system_id", "source"]).size().unstack(fill_value=0)
-        if len(profiles)
-        else pd.DataFrame()
-    )
-    rows = []
-    for iv in intervals:
-        c = counts.loc[iv.system_id] if iv.system_id in counts.index else {}
-        sub = profiles[profiles["system_id"] == iv.system_id]
-        rows.append(
-            {
-                "system_id": iv.system_id,
-                "intervals": len(sub),
-                **{s: int(c.get(s, 0)) for s in ("measured", "interpolated", "modelled", MISSING)},
-                "flagged_readings": iv.flagged_readings,
-                "e_kwh": round(float(np.nansum(sub["e_wh"].to_numpy(dtype=float))) / 1000.0, 1),
-            }
+def _counter_gaps_from_store(
+    store, system_id: str, span_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`mpvbench.profiles._resample.counter_pairs` across gaps (longer than ``span_s``),
+    found by the store's SQL engine over all of one system's readings at once."""
+    df = store.sql(
+        """
+        SELECT epoch_us(t0) AS t0, epoch_us(t1) AS t1, e1 - e0 AS de FROM (
+            SELECT lag(ts) OVER w AS t0, ts AS t1, lag(e_wh) OVER w AS e0, e_wh AS e1
+            FROM readings WHERE system_id = ? WINDOW w AS (ORDER BY ts)
         )
-    return pd.DataFrame(rows)
+        WHERE e0 IS NOT NULL AND e1 IS NOT NULL AND epoch_us(t1) - epoch_us(t0) > ?
+        ORDER BY t0
+        """,
+        [system_id, int(span_s * 1e6)],
+    )
+    return (
+        df["t0"].to_numpy(dtype=np.int64) * 1000,
+        df["t1"].to_numpy(dtype=np.int64) * 1000,
+        df["de"].to_numpy(dtype=float),
+    )
 
 
 def build_profiles(
@@ -643,13 +767,19 @@ def build_profiles(
     chunk_days: int = CHUNK_DAYS,
     lock_timeout: float = 600.0,
     progress: bool = False,
+    ignore_validation: bool = False,
 ) -> ProfileBuild:
     """Build the profiles of a store and write them to its ``profiles`` table.
 
     Readings are read one system and ``chunk_days`` at a time; flagged readings (the ``flags``
     table, :data:`INVALIDATING_CHECKS`) are gaps. The table is replaced in one transaction of
-    the store; a build whose inputs and options are those of the profiles already stored
-    writes nothing (idempotent).
+    the store; a build whose result is the table already stored, row for row, writes nothing
+    (idempotent; a stored table that was damaged or altered is rebuilt).
+
+    A store whose last validation failed its schema, or whose readings changed after they were
+    last validated, is refused (its flags would not describe its readings): run
+    ``mpvbench validate`` first. A store never validated is built from the readings alone, as
+    the notes say.
 
     Parameters
     ----------
@@ -667,17 +797,23 @@ def build_profiles(
         Seconds to wait for the store's write lock.
     progress : bool
         Show a progress bar over systems.
+    ignore_validation : bool
+        Build even when the last validation failed or is older than the readings (announced
+        in the notes).
 
     Raises
     ------
     ConfigError
         Bad options, or a store without readings.
+    StoreError
+        A damaged input file, or the validation state above.
     """
     if fill not in ("pvlib", "none"):
         raise ConfigError(f"fill: must be 'pvlib' or 'none', got {fill!r}")
     if isinstance(chunk_days, bool) or not isinstance(chunk_days, int) or chunk_days < 1:
         raise ConfigError(f"chunk_days: must be an integer >= 1, got {chunk_days!r}")
     res_s = parse_resolution(resolution)
+    store.require_intact(INPUT_TABLES, command="profiles")  # size and footer of each file
     systems = store.systems()
     present = store.sql("SELECT DISTINCT system_id FROM readings ORDER BY 1")["system_id"]
     present = [str(s) for s in present]
@@ -690,6 +826,15 @@ def build_profiles(
     if not present:
         raise ConfigError(f"the store {store.path} has no readings: run `mpvbench ingest` first")
     notes: list[str] = []
+    problem = validation_problem(store, present)
+    if problem is not None:
+        if not ignore_validation:
+            raise StoreError(
+                f"{store.path}: {problem}; run `mpvbench validate --store {store.path}` first "
+                "(or build anyway with --ignore-validation)"
+            )
+        notes.append(f"{problem}: built anyway (--ignore-validation)")
+        log.warning("%s: %s: profiles built anyway", store.path, problem)
     flags = _store_flags(store, notes)
     profile_id = _profile_id(store, res_s, fill, system_ids)
     rows = _system_rows(systems)
@@ -697,7 +842,8 @@ def build_profiles(
 
     extents = store.sql(
         "SELECT system_id, min(ts) AS first, max(ts) AS last, max(interval_s) AS iv_max, "
-        "max_by(interval_s, ts) AS iv_last FROM readings GROUP BY system_id"
+        "max_by(interval_s, ts) AS iv_last, count(e_wh) AS n_counter FROM readings "
+        "GROUP BY system_id"
     ).set_index("system_id")
     intervals = []
     with tqdm(total=2 * len(present), desc="profiles", unit="step", disable=not progress) as bar:
@@ -724,12 +870,15 @@ def build_profiles(
             intervals, systems, resolution_s=res_s, fill=fill, notes=notes, progress=_tick
         )
     n_flags = 0 if flags is None else int(flags["check"].isin(INVALIDATING_CHECKS).sum())
-    summary = _summary(profiles, intervals)
+    summary = summarise(profiles, intervals, res_s)
+    for row in summary.to_dict("records"):
+        for w in warnings_of(row):
+            log.warning("profiles %s: %s", row["system_id"], w)
     build = ProfileBuild(profile_id, res_s, fill, summary, notes, n_flags)
-    if _stored_profile_ids(store) == {profile_id}:
-        return build
     profiles["profile_id"] = profile_id
     table = pa.Table.from_pandas(profiles, schema=_schema.PROFILES, preserve_index=False)
+    if _stored_profiles_equal(store, table):
+        return build
     with store.transaction(lock_timeout=lock_timeout) as tx:
         tx.replace("profiles", table)
         tx.commit()
@@ -737,9 +886,83 @@ def build_profiles(
     return build
 
 
-def _stored_profile_ids(store) -> set[str]:
+#: Tables a profile build reads (checked for size and footer when it starts).
+INPUT_TABLES = ("readings", "systems", "flags", "ingests", "validations")
+
+
+def _stored_profiles_equal(store, table: pa.Table) -> bool:
+    """Whether the store's profiles table holds exactly ``table`` (same schema, same rows).
+
+    Decided from the content, not from the build's id: a stored file that was damaged,
+    rewritten or altered (a column rewritten as strings) does not pass as unchanged.
+    """
+    files = store.files("profiles")
+    if not files or any(p.kind != "unrecorded" for p in store.verify(["profiles"], full=True)):
+        return False
     try:
-        ids = store.sql("SELECT DISTINCT profile_id FROM profiles")
+        parts = []
+        for path in files:
+            part = pq.read_table(path)
+            if part.schema.remove_metadata() != _schema.PROFILES:
+                return False
+            parts.append(part.replace_schema_metadata(None))
+        stored = pa.concat_tables(parts) if len(parts) > 1 else parts[0]
+    except (pa.ArrowException, OSError, ValueError):
+        return False
+    return stored.num_rows == table.num_rows and stored.equals(table.replace_schema_metadata(None))
+
+
+def validation_problem(store, system_ids: Sequence[str]) -> str | None:
+    """Why the store's flags may not describe its readings, or None.
+
+    The last validation (the newest ``validation_id`` of the ``validations`` table) must have
+    passed the schema of every table but ``profiles`` (which a build replaces), and each of
+    ``system_ids`` must have been validated after the last ingest that added readings of it.
+    None as well for a store never validated (the build then says that it has no flags).
+    """
+    try:
+        runs = store.sql(
+            "SELECT validation_id, max(started_at) AS started_at FROM validations "
+            "GROUP BY 1 ORDER BY 2 DESC LIMIT 1"
+        )
     except StoreError:
-        return set()
-    return {str(x) for x in ids["profile_id"]}
+        return None
+    if runs.empty:
+        return None
+    last = str(runs["validation_id"].iloc[0])
+    failed = store.sql(
+        'SELECT "check", detail FROM validations WHERE validation_id = ? '
+        "AND \"check\" LIKE 'schema:%' AND \"check\" <> 'schema:profiles' AND n_flagged > 0 "
+        "ORDER BY 1",
+        [last],
+    )
+    if len(failed):
+        tables = ", ".join(c.removeprefix("schema:") for c in failed["check"])
+        detail = str(failed["detail"].iloc[0] or "")[:300]
+        return f"the last validation ({last}) failed the schema of {tables} ({detail})"
+    stale = store.sql(
+        """
+        WITH r AS (SELECT DISTINCT system_id, ingest_id FROM readings),
+             i AS (SELECT r.system_id, max(g.started_at) AS ingested
+                   FROM r JOIN ingests g USING (ingest_id) GROUP BY 1),
+             v AS (SELECT system_id, max(started_at) AS validated FROM validations
+                   WHERE system_id IS NOT NULL GROUP BY 1)
+        SELECT i.system_id, i.ingested, v.validated FROM i LEFT JOIN v USING (system_id)
+        WHERE v.validated IS NULL OR v.validated < i.ingested
+        ORDER BY 1
+        """
+    )
+    stale = stale[stale["system_id"].isin(list(system_ids))]
+    never = stale[stale["validated"].isna()]
+    if len(never):
+        ids = ", ".join(str(s) for s in never["system_id"][:5])
+        more = f" and {len(never) - 5} more" if len(never) > 5 else ""
+        return f"the readings of {ids}{more} were never validated (the store's other systems were)"
+    if len(stale):
+        ids = ", ".join(str(s) for s in stale["system_id"][:5])
+        more = f" and {len(stale) - 5} more" if len(stale) > 5 else ""
+        return (
+            f"the readings of {ids}{more} changed after the last validation (ingested "
+            f"{pd.Timestamp(stale['ingested'].max()):%Y-%m-%d %H:%M:%S} UTC)"
+        )
+    return None

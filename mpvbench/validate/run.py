@@ -32,13 +32,11 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from mpvbench import _schema
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10
-    import tomli as tomllib
 from mpvbench.errors import ConfigError, StoreError
 from mpvbench.validate import checks as C
+from mpvbench.validate import clipping as CL
+from mpvbench.validate import counter as CT
+from mpvbench.validate.checks import INVALIDATING_CHECKS as INVALIDATING
 from mpvbench.validate.schemas import SCHEMAS, Failure, arrow_to_pandas, validate_frame
 
 logger = logging.getLogger(__name__)
@@ -51,10 +49,19 @@ SCHEMA_BATCH_ROWS = 1_000_000
 N_EXAMPLES = 3
 #: periods kept per system and check in the report (the flags table has all)
 N_PERIODS_REPORTED = 20
+#: a system whose energy from power and from its counter differ by more than this share gets a
+#: warning in its summary line [-]
+SUMMARY_MAX_MISMATCH_SHARE = 0.05
+#: a system that lost more than this share of its rows at ingest gets a warning [-]
+SUMMARY_MAX_REJECTED_SHARE = 0.01
+#: a system whose valid readings hold less energy than this has "no measured energy" [Wh]
+SUMMARY_MIN_ENERGY_WH = 1.0
+#: appended to the detail of a metadata finding
+METADATA_SUFFIX = " (metadata finding; the readings are not in doubt)"
 #: resolution of the same-site comparisons (production, temperature, clock reference) [s]
 SITE_BUCKET_S = 300
 
-_READING_COLUMNS = ["ts", "p_w", "temp_c", "interval_s", "source_file", "source_row"]
+_READING_COLUMNS = ["ts", "p_w", "e_wh", "temp_c", "interval_s", "source_file", "source_row"]
 
 
 @dataclass
@@ -80,6 +87,8 @@ class ValidationReport:
         Whether flags and validations were written to the store.
     skipped : str or None
         Why the quality checks did not run (schema errors in readings or systems).
+    repaired : list of str
+        Damaged files of the flags and validations tables that this validation replaced.
     """
 
     validation_id: str
@@ -91,6 +100,7 @@ class ValidationReport:
     thresholds: dict = field(default_factory=dict)
     written: bool = False
     skipped: str | None = None
+    repaired: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -107,6 +117,7 @@ class ValidationReport:
             "n_flags": 0 if self.flags is None else len(self.flags),
             "written": self.written,
             "skipped": self.skipped,
+            "repaired": self.repaired,
             "thresholds": self.thresholds,
         }
 
@@ -118,26 +129,37 @@ def load_config(path: str | os.PathLike | None) -> tuple[dict, dict[str, dict]]:
     """Threshold overrides from a TOML file: ``[validate]`` and ``[systems.<id>.validate]``.
 
     A ``systems.toml`` works as it is. Returns (global overrides, per-system overrides).
+
+    The file must be a regular file of at most
+    :data:`~mpvbench._config_file.MAX_CONFIG_BYTES` (a FIFO or a device is refused before it is
+    read); every threshold must be a number within the range of its kind
+    (:data:`mpvbench.validate.checks.THRESHOLD_KINDS`). Anything else is a ConfigError naming
+    the file and the key, raised before the store is read.
     """
     if path is None:
         return {}, {}
+    from mpvbench._config_file import read_toml
+
     p = Path(path)
-    try:
-        doc = tomllib.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise ConfigError(f"{p}: no such config file") from exc
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    doc = read_toml(p, what="config file")
     glob = doc.get("validate", {})
     if not isinstance(glob, dict):
-        raise ConfigError(f"{p}: [validate] must be a table")
+        raise ConfigError(f"{p}: [validate] must be a table of threshold = number")
+    systems = doc.get("systems", {})
+    if not isinstance(systems, dict):
+        raise ConfigError(
+            f"{p}: 'systems' must be a table of [systems.<id>] tables, not a "
+            f"{type(systems).__name__}"
+        )
     per = {}
-    for sid, entry in (doc.get("systems") or {}).items():
-        if isinstance(entry, dict) and "validate" in entry:
+    for sid, entry in systems.items():
+        if not isinstance(entry, dict):
+            raise ConfigError(f"{p}: [systems.{sid}] must be a table")
+        if "validate" in entry:
             if not isinstance(entry["validate"], dict):
                 raise ConfigError(f"{p}: [systems.{sid}.validate] must be a table")
             per[str(sid)] = entry["validate"]
-    C.Thresholds.from_mapping(glob, where=str(p))  # fail early on unknown keys
+    C.Thresholds.from_mapping(glob, where=f"{p} [validate]")  # fail early, before the store
     for sid, values in per.items():
         C.Thresholds.from_mapping(values, where=f"{p} [systems.{sid}.validate]")
     return glob, per
@@ -154,13 +176,22 @@ def _arrow_type_ok(actual: pa.DataType, expected: pa.DataType) -> bool:
     return actual == expected
 
 
-def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tuple[list, dict]:
+def check_schemas(
+    store,
+    *,
+    progress: Callable[[str], None] | None = None,
+    skip: frozenset[str] = frozenset(),
+) -> tuple[list, dict]:
     """Schema checks of every committed file of every table (lazy: every failure reported).
 
-    Each file's Arrow schema is compared with :data:`mpvbench._schema.TABLES` (column names
-    and types), then its rows are validated with the table's pandera schema in batches of
+    Each file is first checked against the size and sha256 the manifest records for it (a
+    damaged file is reported with the command that repairs it, and not read further); its
+    Arrow schema is compared with :data:`mpvbench._schema.TABLES` (column names and types),
+    then its rows are validated with the table's pandera schema in batches of
     :data:`SCHEMA_BATCH_ROWS`; keys that must be unique across files (readings: system and
     time) are checked across files by :func:`validate_store`, one system at a time.
+    ``skip``: files (relative to the store) not checked, e.g. damaged flags that this
+    validation replaces.
 
     Returns
     -------
@@ -168,9 +199,12 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
         ``errors``: one dict per failure (table, file, column, check, n_rows, rows, values,
         message); ``tables``: per table the files and rows checked.
     """
+    from mpvbench.store._integrity import full_check, repair_command
+
     errors: list[dict] = []
     tables: dict[str, dict] = {}
     manifest = store.manifest
+    digests = store.digests()
     for table, expected in _schema.TABLES.items():
         if table != "systems" and table not in manifest:
             continue
@@ -183,12 +217,18 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
                 continue
             seen.add(path)
             rel = path.relative_to(store.path.resolve()).as_posix()
+            if rel in skip:
+                continue
             if progress:
                 progress(rel)
-            try:
-                pf = pq.ParquetFile(path)
-            except Exception as exc:  # noqa: BLE001 - any unreadable file is a finding
-                errors.append(_error(table, rel, "*", "readable", 1, (), (str(exc),)))
+            damage = full_check(path, digests.get(rel))
+            if damage is None:
+                try:
+                    pf = pq.ParquetFile(path)
+                except Exception as exc:  # noqa: BLE001 - any unreadable file is a finding
+                    damage = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            if damage is not None:
+                errors.append(_damaged(table, rel, damage, repair_command(table, store.path)))
                 continue
             actual = pf.schema_arrow
             problems = False
@@ -215,14 +255,18 @@ def check_schemas(store, *, progress: Callable[[str], None] | None = None) -> tu
                 continue
             offset = 0
             present = [n for n in expected.names if n in actual.names]
-            for batch in pf.iter_batches(batch_size=SCHEMA_BATCH_ROWS, columns=present):
-                part = pa.Table.from_batches([batch])
-                for f in absent:
-                    part = part.append_column(f, pa.nulls(part.num_rows, f.type))
-                frame = arrow_to_pandas(part.select(expected.names))
-                for fail in validate_frame(table, frame, schema=SCHEMAS[table]):
-                    errors.append(_from_failure(fail, rel, offset))
-                offset += batch.num_rows
+            try:
+                for batch in pf.iter_batches(batch_size=SCHEMA_BATCH_ROWS, columns=present):
+                    part = pa.Table.from_batches([batch])
+                    for f in absent:
+                        part = part.append_column(f, pa.nulls(part.num_rows, f.type))
+                    frame = arrow_to_pandas(part.select(expected.names))
+                    for fail in validate_frame(table, frame, schema=SCHEMAS[table]):
+                        errors.append(_from_failure(fail, rel, offset))
+                    offset += batch.num_rows
+            except (pa.ArrowException, OSError) as exc:  # a page that does not decode
+                reason = f"cannot be decoded after row {offset} ({str(exc).splitlines()[0]})"
+                errors.append(_damaged(table, rel, reason, repair_command(table, store.path)))
             info["rows"] += offset
             pa.default_memory_pool().release_unused()  # the pool keeps freed batches otherwise
     return errors, tables
@@ -240,6 +284,13 @@ def _error(table, file, column, check, n_rows, rows, values) -> dict:
         "values": list(values),
         "message": fail.describe(file),
     }
+
+
+def _damaged(table: str, file: str, problem: str, repair: str) -> dict:
+    """A schema error for a file that is damaged (its bytes, not its rows, are wrong)."""
+    error = _error(table, file, "*", "intact", 1, (), (problem,))
+    error["message"] = f"table {table}: {file} is damaged: {problem}; {repair}"
+    return error
 
 
 def _from_failure(fail: Failure, file: str, offset: int) -> dict:
@@ -264,24 +315,100 @@ def _site_buckets(store) -> pd.DataFrame:
 
 
 def _merge_periods(
-    system_id: str, ts: pd.Series, mask: np.ndarray, check: str, detail: str, vid: str
+    system_id: str,
+    ts: pd.Series,
+    mask: np.ndarray,
+    check: str,
+    detail: str | Sequence[str],
+    vid: str,
+    severity: str = "warning",
 ) -> pd.DataFrame:
+    """The merged periods of one check's mask; ``detail``: one text, or one per period."""
     starts, ends = C._runs(mask)
     if len(starts) == 0:
         return pd.DataFrame(columns=_schema.FLAGS.names)
     t = pd.DatetimeIndex(ts)
+    if isinstance(detail, str):
+        texts: Any = detail
+    else:
+        texts = list(detail)
+        if len(texts) != len(starts):  # per-event texts of events merged into fewer periods
+            texts = ["; ".join(texts)] * len(starts) if texts else ""
     return pd.DataFrame(
         {
             "system_id": system_id,
             "start": t[starts],
             "end": t[ends - 1],
             "check": check,
-            "severity": "warning",
-            "detail": detail,
+            "severity": severity,
+            "detail": texts,
             "n_readings": (ends - starts).astype(np.int64),
             "validation_id": vid,
         }
     )
+
+
+def _ingest_rejections(store) -> dict[str, tuple[int, int]]:
+    """Per system: rows quarantined and rows recorded as exact duplicates at ingest."""
+    out: dict[str, list[int]] = {}
+    for k, table in enumerate(("quarantine", "duplicates")):
+        if table not in store.manifest:
+            continue
+        try:
+            counts = store.sql(
+                f"SELECT system_id, count(*) AS n FROM {table} "
+                "WHERE system_id IS NOT NULL GROUP BY 1"
+            )
+        except StoreError:
+            continue
+        for row in counts.itertuples():
+            out.setdefault(str(row.system_id), [0, 0])[k] = int(row.n)
+    return {sid: (q, d) for sid, (q, d) in out.items()}
+
+
+def _summary(sid: str, n: int, notes: dict, details: dict, rejected: dict) -> dict:
+    """The per-system line of the report: readings, rejected share, energies, doubts, warnings."""
+    q, d = rejected.get(sid, (0, 0))
+    energy = notes.get("energy", {})
+    power, counter = energy.get("power_wh"), energy.get("counter_wh")
+    mismatch = (power - counter) / counter if counter else None
+    warnings = []
+    if energy.get("valid_power_wh", 0.0) < SUMMARY_MIN_ENERGY_WH:
+        by = energy.get("doubted_by") or {}
+        why = (
+            "every reading is flagged " + ", ".join(f"{c} ({k:,})" for c, k in by.items())
+            if by
+            else "the readings hold no production"
+        )
+        warnings.append(f"no measured energy: {why}")
+        if "inverted_sign" in by:
+            warnings.append(details["inverted_sign"])
+    if mismatch is not None and abs(mismatch) > SUMMARY_MAX_MISMATCH_SHARE:
+        warnings.append(
+            f"the power's energy and the counter's differ by {mismatch:+.1%} "
+            f"(more than {SUMMARY_MAX_MISMATCH_SHARE:.0%}): see energy_mismatch"
+        )
+    total = n + q + d
+    if total and q / total > SUMMARY_MAX_REJECTED_SHARE:
+        warnings.append(
+            f"{q / total:.1%} of its rows were rejected at ingest ({q:,} in the quarantine "
+            "table, with their reasons)"
+        )
+    return {
+        "readings": n,
+        "quarantined": q,
+        "duplicates": d,
+        "rejected_share": q / total if total else 0.0,
+        "power_all_wh": energy.get("power_all_wh"),
+        "power_wh": power,
+        "counter_wh": counter,
+        "mismatch_share": mismatch,
+        "valid_power_wh": energy.get("valid_power_wh"),
+        "counter_resets": energy.get("resets", 0),
+        "doubted_share": energy.get("doubted_share", 0.0),
+        "doubted_by": energy.get("doubted_by", {}),
+        "warnings": warnings,
+    }
 
 
 def _lookup(series: pd.Series, keys: np.ndarray, missing) -> np.ndarray:
@@ -294,6 +421,33 @@ def _lookup(series: pd.Series, keys: np.ndarray, missing) -> np.ndarray:
     return np.where(index[pos] == keys, values[pos], missing)
 
 
+def _potential_w(t_s: np.ndarray, system: C.SystemInfo, sun: C.SunData) -> np.ndarray | None:
+    """The system's unclipped clear-sky AC potential at epoch seconds ``t_s`` [W].
+
+    pvlib's chain of :mod:`mpvbench.profiles._potential` without the inverter limit, on the
+    sun's 5-minute grid (its solar position and Ineichen clear sky, computed once for all the
+    checks), interpolated; None without coordinates or module power (a limit cannot be told
+    from a frozen meter without it).
+    """
+    if not system.located or not system.dc_power_w or "grid" not in sun.extra or len(t_s) == 0:
+        return None
+    from mpvbench.profiles._potential import PotentialSystem, potentials_at
+
+    ps = PotentialSystem.from_row(
+        {
+            "latitude_deg": system.latitude_deg,
+            "longitude_deg": system.longitude_deg,
+            "tilt_deg": system.tilt_deg,
+            "azimuth_deg": system.azimuth_deg,
+            "dc_power_w": system.dc_power_w,
+            "ac_power_w": system.ac_power_w,
+        }
+    )
+    grid = sun.extra["grid"]
+    _, pot = potentials_at(ps, grid, sun.extra["solpos"], sun.extra["clearsky"])
+    return np.interp(t_s, grid.asi8.astype(np.float64) / 1e9, pot)
+
+
 def validate_system(
     readings: pd.DataFrame,
     system: C.SystemInfo,
@@ -301,7 +455,7 @@ def validate_system(
     *,
     site: pd.DataFrame | None = None,
     ratings: dict[str, float] | None = None,
-) -> tuple[dict[str, np.ndarray], dict[str, str], dict]:
+) -> tuple[dict[str, np.ndarray], dict[str, Any], dict]:
     """Run every check on one system's readings.
 
     Parameters
@@ -320,19 +474,40 @@ def validate_system(
     -------
     (masks, details, notes)
         ``masks``: check name -> boolean array aligned to ``readings``; ``details``: check
-        name -> text; ``notes``: what the checks could not do or assumed.
+        name -> text, or a list of one text per flagged period; ``notes``: what the checks
+        could not do or assumed, and the system's energies (``energy``).
     """
     if not isinstance(readings.index, pd.RangeIndex) or readings.index.start != 0:
         readings = readings.reset_index(drop=True)
     n = len(readings)
     notes: dict[str, Any] = {}
-    sun = C.sun_data(C._midpoints(readings), system)
+    t_mid = C._midpoints(readings)
+    sun = C.sun_data(t_mid, system)
     if not system.located:
         notes["sun"] = "no coordinates: daylight, outage, night and orientation checks skipped"
     masks: dict[str, np.ndarray] = {}
-    details: dict[str, str] = {}
+    details: dict[str, Any] = {}
+    p = readings["p_w"].to_numpy(dtype=float)
+    lit = C.daylight(sun, th)
 
-    lead, trail = C.commissioning(readings, th)
+    # a meter that counts generation as negative explains the other power findings of its days
+    inverted, inv_info = C.inverted_sign(readings, sun, system, th)
+    inverted = inverted.to_numpy()
+    masks["inverted_sign"] = inverted
+    if inverted.any():
+        details["inverted_sign"] = (
+            f"daylight power is negative on {inv_info['inverted_days']} of {inv_info['days']} "
+            f"days and follows the clear-sky shape (r = {inv_info['corr']:.2f}): the meter counts "
+            f"generation as negative; set invert_power = true under [systems.{system.system_id}] "
+            "in systems.toml and ingest the raw files into a new store"
+        )
+    else:
+        details["inverted_sign"] = (
+            f"daylight power below -{th.inverted_min_p_w:g} W with a clear-sky shape"
+        )
+    p_gen = np.where(inverted, -p, p)
+
+    lead, trail = C.commissioning(readings, th, p_w=p_gen)
     masks["not_commissioned"] = lead.to_numpy()
     details["not_commissioned"] = f"no reading above {th.production_min_p_w:g} W before this"
     masks["decommissioned"] = trail.to_numpy()
@@ -340,6 +515,7 @@ def validate_system(
     explained = masks["not_commissioned"] | masks["decommissioned"]
 
     site_producing = None
+    site_known = None
     site_temp = None
     reference = None
     bucket = np.floor(C._epoch_s(readings["ts"]) / SITE_BUCKET_S) * SITE_BUCKET_S
@@ -348,9 +524,10 @@ def validate_system(
         site = site.copy()
         site["t"] = C._epoch_s(site["bucket"])
         share = site["system_id"].map(lambda s: ratings.get(s) or 600.0)
-        site["producing"] = site["p_w"] > th.site_producing_share * share
+        site["producing"] = site["p_w"].abs() > th.site_producing_share * share
         prod = site.groupby("t")["producing"].any()
         site_producing = _lookup(prod, bucket, False).astype(bool)
+        site_known = _lookup(pd.Series(True, index=prod.index), bucket, False).astype(bool)
         temps = site.dropna(subset=["temp_c"])
         counts = temps.groupby("t")["temp_c"].count()
         med = temps.groupby("t")["temp_c"].median().where(counts >= 2)
@@ -364,7 +541,7 @@ def validate_system(
 
     if system.located:
         masks["outage"] = C.outage(
-            readings, sun, th, site_producing=site_producing, exclude=explained
+            readings, sun, th, site_producing=site_producing, exclude=explained | inverted
         ).to_numpy()
         details["outage"] = (
             f"p_w <= {th.outage_max_p_w:g} W while clear-sky GHI > "
@@ -381,18 +558,44 @@ def validate_system(
         f"temp_c exactly 0.0 for >= {th.sensor_zero_min_run} readings, or > "
         f"{th.sensor_site_max_diff_k:g} K from the site's other plugs"
     )
-    masks["stuck"] = C.stuck(readings, th).to_numpy()
-    details["stuck"] = (
-        f"p_w > {th.stuck_min_p_w:g} W unchanged (to {th.stuck_decimals} decimals) for >= "
-        f"{th.stuck_min_duration_s / 60:g} min"
-    )
     masks["spike"] = C.spike(readings, system, th).to_numpy()
     details["spike"] = (
         f"p_w > {th.spike_rating_factor:g} x inverter rating"
         + (f" ({system.ac_power_w:g} W)" if system.ac_power_w else " (no rating: skipped)")
         + f" and > {th.spike_jump_share:g} x rating above its neighbours"
     )
-    masks["negative_power"] = C.negative_power(readings, th).to_numpy()
+
+    # clipping first: the stuck check spares a plateau that an inverter limit explains
+    potential = _potential_w(t_mid, system, sun) if system.located else None
+    levels = CL.clipping_levels(readings, system, th, daylight=lit, exclude=masks["spike"])
+    potential, factor = CL.rescaled_potential(readings, potential, levels, th, daylight=lit)
+    if factor != 1.0:
+        notes["clipping_potential"] = (
+            f"the readings exceed the clear-sky potential of the metadata by {factor:.2f}x: "
+            "the clipping check scales it up (the module power in the metadata is too low)"
+        )
+    candidate, level_of = CL.plateau_candidates(
+        readings, levels, potential, th, daylight=lit,
+        site_producing=site_producing, site_known=site_known,
+    )  # fmt: skip
+    masks["stuck"] = C.stuck(readings, th, plateau=candidate).to_numpy()
+    details["stuck"] = (
+        f"p_w > {th.stuck_min_p_w:g} W unchanged (to {th.stuck_decimals} decimals) for >= "
+        f"{th.stuck_min_duration_s / 60:g} min, not explained by an inverter limit"
+    )
+    masks["clipping"] = CL.clipping(
+        readings, candidate, level_of, potential, th, rating_w=system.ac_power_w,
+        stuck=masks["stuck"],
+    ).to_numpy()  # fmt: skip
+    del candidate
+    if potential is None:
+        notes["clipping"] = (
+            "no coordinates or module power: no clear-sky potential, clipping not detected"
+        )
+    clipped_levels = sorted({float(x) for x in level_of[masks["clipping"]]})
+    details["clipping"] = _clipping_detail(clipped_levels, system, th)
+    del level_of, potential
+    masks["negative_power"] = C.negative_power(readings, th).to_numpy() & ~inverted
     details["negative_power"] = f"p_w < {th.negative_min_p_w:g} W"
     irregular, duplicate, stamp_info = C.stamp_checks(readings, th)
     masks["irregular_stamps"] = irregular.to_numpy()
@@ -413,22 +616,74 @@ def validate_system(
     details["dst_gap"] = f"one-hour gap or repeated hour at a DST change of {system.timezone}"
     masks["clock_jump"] = C.clock_jump(readings, sun, th, reference=reference).to_numpy()
     details["clock_jump"] = (
-        "whole-hour forward jump (or backward step) in file order; the power fits "
+        "whole-hour backward step, or forward jump after which the data continue (the energy "
+        "counter advanced by one step, or the power fits "
         + ("the same-site systems" if reference is not None else "the clear-sky shape")
-        + " better shifted back"
+        + " better shifted back)"
     )
+
+    # the energy counter as a witness
+    steps = CT.counter_steps(readings, th)
+    masks["counter_reset"] = CT.counter_reset(
+        readings, steps, exclude=masks["clock_jump"]
+    ).to_numpy()
+    resets = np.flatnonzero(masks["counter_reset"])
+    e_all = readings["e_wh"].to_numpy(dtype=float, na_value=np.nan) if "e_wh" in readings else None
+    details["counter_reset"] = [
+        f"the energy counter fell from {e_all[i - 1]:.1f} Wh to {e_all[i]:.1f} Wh (a reset or "
+        "a rollover): the energy of that step is taken from the power"
+        for i in resets
+    ] or "the energy counter fell (a reset or a rollover)"
+    mismatch, days = CT.energy_mismatch(readings, steps, system, th, exclude=inverted)
+    masks["energy_mismatch"] = mismatch.to_numpy()
+    details["energy_mismatch"] = [
+        f"{d['day']}: the power integrates to {d['power_wh']:.0f} Wh, the energy counter rose "
+        f"by {d['counter_wh']:.0f} Wh ({_signed_share(d['power_wh'], d['counter_wh'])})"
+        for d in days
+    ] or (
+        f"a solar day whose power and counter energies differ by > "
+        f"{th.energy_mismatch_max_share:.0%} (and > {th.energy_mismatch_min_wh:g} Wh)"
+    )
+    doubted = np.zeros(n, dtype=bool)
+    for check in INVALIDATING:
+        if check in masks:
+            doubted |= masks[check]
+    totals = CT.energy_totals(steps, valid=~doubted, exclude=inverted)
+    totals["doubted_share"] = float(doubted.mean()) if n else 0.0
+    totals["doubted_by"] = {
+        c: int(masks[c].sum()) for c in INVALIDATING if c in masks and masks[c].any()
+    }
+    notes["energy"] = totals
+    del steps
+
     # metadata against data: system-level findings (the period spans the system's readings)
-    suspect = masks["spike"] | explained | masks.get("outage", np.zeros(n, bool))
+    suspect = masks["spike"] | explained | masks.get("outage", np.zeros(n, bool)) | inverted
     bad, text, peak = C.rating_mismatch(readings, system, th, exclude=masks["spike"])
     notes["observed_peak_w"] = peak
     masks["rating_mismatch"] = np.full(n, bad)
-    details["rating_mismatch"] = text + " (metadata finding; the readings are not in doubt)"
+    details["rating_mismatch"] = text + METADATA_SUFFIX
     est = C.estimate_orientation(readings, system, th, exclude=suspect) if system.located else None
     bad, text = C.orientation_mismatch(est, system, th)
     notes["orientation"] = est
     masks["orientation_mismatch"] = np.full(n, bad)
-    details["orientation_mismatch"] = text + " (metadata finding; the readings are not in doubt)"
+    details["orientation_mismatch"] = text + METADATA_SUFFIX
     return masks, details, notes
+
+
+def _signed_share(power_wh: float, counter_wh: float) -> str:
+    if counter_wh > 0:
+        return f"power {(power_wh - counter_wh) / counter_wh:+.1%} against the counter"
+    return "the counter did not rise"
+
+
+def _clipping_detail(levels: list[float], system: C.SystemInfo, th: C.Thresholds) -> str:
+    where = " and ".join(f"{lv:.0f} W" for lv in levels) if levels else "an inverter limit"
+    rating = f" (rating {system.ac_power_w:.0f} W)" if system.ac_power_w else ""
+    return (
+        f"power flat at {where}{rating} for >= {th.clipping_min_duration_s / 60:g} min while the "
+        "clear-sky potential exceeds it: the inverter clips (information only; the readings "
+        "stay measured)"
+    )
 
 
 def _release_memory() -> None:
@@ -564,7 +819,16 @@ def validate_store(
     base = C.Thresholds.from_mapping(glob, where="thresholds")
     report = ValidationReport(vid, started, thresholds=base.as_dict())
 
-    report.schema_errors, report.tables = check_schemas(store, progress=progress)
+    from mpvbench.store import INGEST_TABLES
+
+    # size and footer of each file (the columns are the schema checks' to report in detail)
+    store.require_intact(INGEST_TABLES, command="validate", schemas=False)
+    # damaged files of the tables this validation rewrites are replaced, not reported
+    own_damage = [p for p in store.verify(OWN_TABLES, full=True) if p.kind != "unrecorded"]
+    for problem in own_damage:
+        report.repaired.append(f"{problem.rel}: {problem.problem}; replaced by this validation")
+    skip = frozenset(p.rel for p in own_damage)
+    report.schema_errors, report.tables = check_schemas(store, progress=progress, skip=skip)
     broken = sorted({e["table"] for e in report.schema_errors} & {"readings", "systems"})
     if broken:
         # checks over tables that fail their schema would report the damage as data quality
@@ -572,6 +836,8 @@ def validate_store(
             f"quality checks not run: the {' and '.join(broken)} table(s) fail their schema"
         )
         report.flags = pd.DataFrame(columns=_schema.FLAGS.names)
+        if write:  # the failed run is recorded (profiles refuses such a store), flags kept
+            _write(store, None, pd.DataFrame(_schema_rows(report, vid, started)), None, skip)
         return report
 
     systems = store.systems()
@@ -591,6 +857,7 @@ def validate_store(
         row["system_id"]: C.SystemInfo.from_row(row) for row in systems.to_dict(orient="records")
     }
     buckets = _site_buckets(store) if targets else None
+    rejected = _ingest_rejections(store)
     store.close()  # DuckDB keeps the aggregation's memory while its connection lives
     ratings = {sid: s.ac_power_w for sid, s in info.items()}
 
@@ -637,10 +904,16 @@ def validate_store(
                 entry["checks"][check] = {"skipped": True, "detail": notes.get("sun", "")}
                 continue
             mask = masks[check]
-            periods = _merge_periods(sid, readings["ts"], mask, check, details[check], vid)
+            severity = "info" if check in C.INFO_CHECKS else "warning"
+            periods = _merge_periods(
+                sid, readings["ts"], mask, check, details[check], vid, severity
+            )
             flag_frames.append(periods)
             k = int(mask.sum())
+            text = details[check] if isinstance(details[check], str) else "; ".join(details[check])
             entry["checks"][check] = {
+                "severity": severity,
+                "metadata": check in C.METADATA_CHECKS,
                 "n_flagged": k,
                 "share": k / n if n else 0.0,
                 "n_periods": len(periods),
@@ -653,7 +926,7 @@ def validate_store(
                     for r in periods.head(N_PERIODS_REPORTED).itertuples()
                 ],
                 "examples": _examples(readings, mask),
-                "detail": details[check],
+                "detail": text,
             }
             val_rows.append(
                 {
@@ -661,37 +934,20 @@ def validate_store(
                     "started_at": started,
                     "system_id": sid,
                     "check": check,
-                    "severity": "warning",
+                    "severity": severity,
                     "n_readings": n,
                     "n_flagged": k,
                     "share_flagged": k / n if n else 0.0,
                     "n_periods": len(periods),
                     "thresholds": json.dumps(th.as_dict(), sort_keys=True),
-                    "detail": details[check],
+                    "detail": text,
                 }
             )
+        entry["summary"] = _summary(sid, n, notes, details, rejected)
         report.systems[sid] = entry
         del readings, masks
         _release_memory()  # one system's arrays are gone before the next one's are made
-    for table, tinfo in report.tables.items():
-        errs = [e for e in report.schema_errors if e["table"] == table]
-        val_rows.append(
-            {
-                "validation_id": vid,
-                "started_at": started,
-                "system_id": None,
-                "check": f"schema:{table}",
-                "severity": "error",
-                "n_readings": int(tinfo["rows"]),
-                "n_flagged": int(min(sum(e["n_rows"] for e in errs), tinfo["rows"])),
-                "share_flagged": 0.0,
-                "n_periods": 0,
-                "thresholds": None,
-                "detail": "; ".join(e["message"] for e in errs[:5]) or "ok",
-            }
-        )
-        row = val_rows[-1]
-        row["share_flagged"] = row["n_flagged"] / row["n_readings"] if row["n_readings"] else 0.0
+    val_rows.extend(_schema_rows(report, vid, started))
     frames = [f for f in flag_frames if len(f)]
     flags = (
         pd.concat(frames, ignore_index=True)
@@ -701,11 +957,43 @@ def validate_store(
     report.flags = flags
     if write:
         if report.schema_errors:
-            logger.warning("schema errors: flags and validations not written")
+            # the failed run is recorded (profiles refuses such a store); the flags are kept
+            logger.warning("schema errors: flags not written, the failed validation recorded")
+            rows = [r for r in val_rows if str(r["check"]).startswith("schema:")]
+            _write(store, None, pd.DataFrame(rows), None, skip)
         else:
-            _write(store, flags, pd.DataFrame(val_rows), targets if system_ids else None)
+            _write(store, flags, pd.DataFrame(val_rows), targets if system_ids else None, skip)
             report.written = True
     return report
+
+
+#: Tables that a validation writes: a damaged file of theirs is replaced, not an error.
+OWN_TABLES = ("flags", "validations")
+
+
+def _schema_rows(report: ValidationReport, vid: str, started: pd.Timestamp) -> list[dict]:
+    """One ``validations`` row per table: ``schema:<table>``, its failures (``ok`` if none)."""
+    rows = []
+    for table, tinfo in report.tables.items():
+        errs = [e for e in report.schema_errors if e["table"] == table]
+        n_rows = int(tinfo["rows"])
+        n_flagged = int(min(sum(e["n_rows"] for e in errs), max(n_rows, 1 if errs else 0)))
+        rows.append(
+            {
+                "validation_id": vid,
+                "started_at": started,
+                "system_id": None,
+                "check": f"schema:{table}",
+                "severity": "error",
+                "n_readings": n_rows,
+                "n_flagged": n_flagged,
+                "share_flagged": n_flagged / n_rows if n_rows else (1.0 if errs else 0.0),
+                "n_periods": 0,
+                "thresholds": None,
+                "detail": "; ".join(e["message"] for e in errs[:5]) or "ok",
+            }
+        )
+    return rows
 
 
 def _to_table(frame: pd.DataFrame, schema: pa.Schema) -> pa.Table:
@@ -713,19 +1001,49 @@ def _to_table(frame: pd.DataFrame, schema: pa.Schema) -> pa.Table:
     return pa.Table.from_pandas(frame, schema=schema, preserve_index=False)
 
 
-def _write(store, flags: pd.DataFrame, validations: pd.DataFrame, only: list | None) -> None:
-    """Replace the flags (of ``only`` systems, or all) and append the validation rows."""
+def _write(
+    store,
+    flags: pd.DataFrame | None,
+    validations: pd.DataFrame,
+    only: list | None,
+    damaged: frozenset[str] = frozenset(),
+) -> None:
+    """Replace the flags (of ``only`` systems, or all; ``None``: keep them) and append the
+    validation rows. ``damaged``: files of the flags and validations tables that cannot be
+    read; the validations table is then rewritten from its readable files."""
     if not hasattr(store, "transaction"):
         raise StoreError("this store has no transaction API; cannot write flags")
     with store.transaction(lock_timeout=600.0) as tx:
-        if only is not None:
-            old = store.table("flags") if "flags" in store.manifest else None
-            if old is not None and len(old):
-                kept = old[~old["system_id"].isin(only)]
-                flags = pd.concat([kept, flags], ignore_index=True) if len(kept) else flags
-        flags = flags.sort_values(["system_id", "check", "start"], kind="stable")
-        tx.replace("flags", _to_table(flags, _schema.FLAGS))
-        tx.append("validations", _to_table(validations, _schema.VALIDATIONS))
+        if flags is not None:
+            if only is not None:
+                if damaged & set(tx.manifest.get("flags") or []):
+                    raise StoreError(
+                        f"{store.path}: a file of the flags table is damaged; validate every "
+                        "system (without --system) to rewrite the flags"
+                    )
+                old = store.table("flags") if "flags" in store.manifest else None
+                if old is not None and len(old):
+                    kept = old[~old["system_id"].isin(only)]
+                    flags = pd.concat([kept, flags], ignore_index=True) if len(kept) else flags
+            flags = flags.sort_values(["system_id", "check", "start"], kind="stable")
+            tx.replace("flags", _to_table(flags, _schema.FLAGS))
+        new = _to_table(validations, _schema.VALIDATIONS)
+        lost = damaged & set(tx.manifest.get("validations") or [])
+        if lost:
+            kept = [
+                pq.read_table(store.path / rel, schema=_schema.VALIDATIONS)
+                for rel in tx.manifest.get("validations") or []
+                if rel not in lost
+            ]
+            logger.warning(
+                "%s: %d damaged file(s) of the validations table dropped (the history of "
+                "earlier validations they held is lost)",
+                store.path,
+                len(lost),
+            )
+            tx.replace("validations", pa.concat_tables([*kept, new]))
+        else:
+            tx.append("validations", new)
         tx.commit()
 
 

@@ -53,7 +53,7 @@ _ARROW_TO_PANDAS = {
     pyarrow.bool_(): pd.BooleanDtype(),
 }
 
-SEVERITIES = ["error", "warning"]
+SEVERITIES = ["error", "warning", "info"]
 SOURCES = ["measured", "interpolated", "modelled", "missing"]
 INGEST_STATUS = ["ok", "failed", "skipped"]
 
@@ -182,6 +182,12 @@ READINGS = pa.DataFrameSchema(
             pa.Check.gt(0.0),
             nullable=True,
         ),
+        "n_samples": _col(
+            "Int64",
+            "Polled samples combined into the reading, one device interval [-]; null: one raw row.",
+            pa.Check.ge(2),
+            nullable=True,
+        ),
         "source_format": _text("Raw format the reading came from (mpvbench, shelly-gen1, ...)."),
         "source_file": _text("Raw file, relative to the ingested folder."),
         "source_row": _col("Int64", "1-based line number in the raw file [-].", pa.Check.ge(1)),
@@ -296,6 +302,12 @@ INGESTS = pa.DataFrameSchema(
         "rows_skipped": _col(
             "Int64", "Rows skipped as not-data by the reader's rule [-].", _COUNT, nullable=True
         ),
+        "rows_combined": _col(
+            "Int64",
+            "Accepted rows combined as samples into another row's reading [-].",
+            _COUNT,
+            nullable=True,
+        ),
         "status": _text("Outcome of the file.", isin=INGEST_STATUS),
         "message": _note("What happened, where not ok."),
         "started_at": _col(UTC_US, "Start of the ingest, tz-aware UTC."),
@@ -314,7 +326,10 @@ FLAGS = pa.DataFrameSchema(
         "start": _col(UTC_US, "First flagged reading, tz-aware UTC."),
         "end": _col(UTC_US, "Last flagged reading (inclusive), tz-aware UTC."),
         "check": _text("Quality check that flagged the period (outage, stuck, spike, ...)."),
-        "severity": _text("error (schema) or warning (data quality).", isin=SEVERITIES),
+        "severity": _text(
+            "error (schema), warning (data quality) or info (a finding that doubts no reading).",
+            isin=SEVERITIES,
+        ),
         "detail": _note("What was found, with the threshold used."),
         "n_readings": _col("Int64", "Flagged readings in the period [-].", pa.Check.ge(1)),
         "validation_id": _text("Validation run that wrote the row."),
@@ -354,7 +369,10 @@ VALIDATIONS = pa.DataFrameSchema(
         "started_at": _col(UTC_US, "Start of the validation run, tz-aware UTC."),
         "system_id": _text("System checked; null for a table-level check.", nullable=True),
         "check": _text("Quality check, or schema:<table> for a schema check."),
-        "severity": _text("error (schema) or warning (data quality).", isin=SEVERITIES),
+        "severity": _text(
+            "error (schema), warning (data quality) or info (a finding that doubts no reading).",
+            isin=SEVERITIES,
+        ),
         "n_readings": _col("Int64", "Readings (rows) checked [-].", _COUNT),
         "n_flagged": _col("Int64", "Readings (rows) flagged [-].", _COUNT),
         "share_flagged": _col(
