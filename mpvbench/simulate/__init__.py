@@ -4,6 +4,8 @@
 >>> study = sim.load_study("examples/study.toml")           # doctest: +SKIP
 >>> result = sim.run_study(study, out="results/demo")       # doctest: +SKIP
 >>> result.metrics                                          # doctest: +SKIP
+>>> hc = sim.hosting_capacity("1-LV-rural2--2-sw", placements=10)   # doctest: +SKIP
+>>> hc.summary()                                            # doctest: +SKIP
 
 The configuration classes load without pandapower; the rest is imported on first use.
 """
@@ -16,8 +18,11 @@ from typing import Any
 from mpvbench.errors import PowerFlowNotConverged
 from mpvbench.simulate._numba_cache import ensure_cache_dir
 from mpvbench.simulate.config import (
+    BatteriesConfig,
     BesConfig,
+    LoadsConfig,
     NoiseConfig,
+    PvConfig,
     QControlConfig,
     ScenarioConfig,
     StudyConfig,
@@ -36,6 +41,11 @@ __all__ = [
     "QControlConfig",
     "BesConfig",
     "NoiseConfig",
+    "LoadsConfig",
+    "PvConfig",
+    "BatteriesConfig",
+    "load_grid",
+    "check_study_grid",
     "StudyResult",
     "build_scenario",
     "solve_timeseries",
@@ -43,6 +53,10 @@ __all__ = [
     "ControlledInverters",
     "PowerFlowResult",
     "scenario_metrics",
+    "ensure_baseline",
+    "baseline_study",
+    "hosting_capacity",
+    "HostingCapacityResult",
     "PowerFlowNotConverged",
 ]
 
@@ -58,6 +72,12 @@ _LAZY = {
     "ControlledInverters": "mpvbench.simulate.engine",
     "PowerFlowResult": "mpvbench.simulate.engine",
     "scenario_metrics": "mpvbench.simulate.metrics",
+    "ensure_baseline": "mpvbench.simulate.baseline",
+    "baseline_study": "mpvbench.simulate.baseline",
+    "hosting_capacity": "mpvbench.simulate.hosting",
+    "HostingCapacityResult": "mpvbench.simulate.hosting",
+    "load_grid": "mpvbench.simulate.grids",
+    "check_study_grid": "mpvbench.simulate.topology",
 }
 
 

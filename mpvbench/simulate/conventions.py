@@ -595,6 +595,9 @@ def build_pide_scenario(config, *, store: Any = None):
             "conventions='pide' uses the code's SimBench MPV profile (mpv_benchmark 'simbench'); "
             "set profile_source to 'simbench' or 'auto'"
         )
+    from mpvbench.simulate.feeder import check_study_configs
+
+    check_study_configs([config])  # SimBench grids and options only
     rngs = scenario_rngs(config.seed)
     vm_rng = np.random.default_rng(
         np.random.SeedSequence(config.seed, spawn_key=(VM_NOISE_SPAWN_KEY,))
@@ -623,7 +626,13 @@ def build_pide_scenario(config, *, store: Any = None):
             profile=[profile_of_bus.get(int(b)) for b in sites["bus"]],
         )
     zones = pide_zones(net)
-    start = step_index(config.start, n_steps=config.n_steps)
+    try:
+        start = step_index(config.start, n_steps=config.n_steps)
+    except ConfigError as exc:
+        raise ConfigError(
+            f"conventions='pide' runs in SimBench's year 2016 (the authors' code indexes SimBench "
+            f"steps; a study on other dates needs conventions='mpvbench'): {exc}"
+        ) from None
     window = slice(start, start + config.n_steps)
     year = _year_profiles(net)
     timestamps = year["timestamps"][window]

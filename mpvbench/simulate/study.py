@@ -15,6 +15,10 @@ Results folder
     of store steps filled from SimBench profiles (``mpv_fallback_steps``, summed over zones).
 ``metrics.parquet``
     One row per scenario, the columns of :mod:`mpvbench.simulate.metrics`.
+``summary.parquet``
+    Only with ``repeats`` > 1: per sweep point and metric the spread over the repetitions
+    (``point``, the swept parameters, ``metric, n, mean, std, min, p5, p50, p95, max``;
+    :mod:`mpvbench.simulate.summary`).
 ``bus.parquet``
     ``scenario_id, step, ts, bus, vm_pu, va_degree, zone`` for every bus and step.
 ``line.parquet``
@@ -30,6 +34,11 @@ Results folder
     positive when charging and ``q_mvar`` positive when absorbing (pandapower's storage table).
 ``storage.parquet``
     ``scenario_id, step, ts, storage, bus, soc, p_mw, e_mwh`` (``p_mw`` charging positive).
+``steps.parquet``
+    ``scenario_id, step, ts, simbench_ts``: the UTC stamp of each step and of the SimBench profile
+    step its loads, PV and storage profiles come from — the same stamp in a study in SimBench's
+    year 2016, the 2016 step of the calendar rule otherwise
+    (:func:`mpvbench.simulate.grids.study_steps`; MPV power from a store then comes at ``ts``).
 ``zones.parquet``
     ``scenario_id, bus, zone``: the feeder control zone of every bus (-1: substation side).
 ``study.toml``
@@ -156,10 +165,11 @@ TABLE_SCHEMAS: dict[str, pa.Schema] = {
             ("e_mwh", pa.float64()),
         ]
     ),
+    "steps": pa.schema(_KEY + [("simbench_ts", _TS)]),
     "zones": pa.schema([("scenario_id", pa.string()), ("bus", pa.int64()), ("zone", pa.int64())]),
 }
 #: The per-step tables that ``outputs="metrics"`` skips.
-STEP_TABLES = ("bus", "line", "trafo", "element", "storage")
+STEP_TABLES = ("bus", "line", "trafo", "element", "storage", "steps")
 
 Outputs = Literal["all", "metrics"]
 
@@ -289,6 +299,10 @@ def _chunk_tables(scenario: Any, result: Any, name: str, sl: slice) -> pa.Table:
                 )
             )
         return pa.concat_tables(parts) if parts else schema.empty_table()
+    elif name == "steps":
+        simbench_ts = (getattr(scenario, "info", None) or {}).get("simbench_timestamps")
+        simbench_ts = pd.DatetimeIndex(ts if simbench_ts is None else simbench_ts[sl])
+        cols = _step_frame(sid, ts, {"simbench_ts": simbench_ts.to_numpy("datetime64[ns]")}, 1)
     elif name == "storage":
         bes = scenario.bes
         if not len(net.storage) or bes is None:
@@ -457,12 +471,23 @@ def run_scenario(
             "profile_note": str(info.get("profile_note", "")),
             **{f"mpv_values_{name}": int(n) for name, n in (info.get("mpv_values") or {}).items()},
             "mpv_fallback_steps": int(info.get("mpv_fallback_steps", 0)),
+            "mpv_reference_profiles": str(info.get("mpv_reference_profiles", "")),
+            "load_sources": _counts_text(info.get("load_sources")),
+            "load_annual_kwh": float(info.get("load_annual_kwh", float("nan"))),
+            "sgen_sources": _counts_text(info.get("sgen_sources")),
         },
         metrics=metrics,
         tables=tables,
         grid_json=(lambda: grid_to_json(scenario.net)) if outputs == "all" else None,
         seconds=seconds,
     )
+
+
+def _counts_text(counts: dict | None) -> str:
+    """``"bdew:H0=13, table=2"``: where a scenario's element powers came from ("" if unknown)."""
+    if not counts:
+        return ""
+    return ", ".join(f"{k}={int(v)}" for k, v in sorted(counts.items()))
 
 
 # --- part files of one scenario ---------------------------------------------------------------------
@@ -624,6 +649,23 @@ class StudyResult:
     def zones(self) -> pd.DataFrame:
         return self.table("zones")
 
+    def summary(self) -> pd.DataFrame:
+        """The Monte Carlo spread of every metric per sweep point (``summary.parquet``).
+
+        Returns
+        -------
+        DataFrame
+            One row per sweep point and metric: ``point``, the swept parameters, ``metric``,
+            ``n``, ``mean``, ``std``, ``min``, ``p5``, ``p50``, ``p95``, ``max``
+            (:func:`mpvbench.simulate.summary.point_summary`; computed from the metrics when the
+            folder has no ``summary.parquet``, e.g. a study with ``repeats = 1``).
+        """
+        from mpvbench.simulate.summary import point_summary
+
+        if self.path is not None and (self.path / "summary.parquet").is_file():
+            return pd.read_parquet(self.path / "summary.parquet")
+        return point_summary(self.config, self.scenarios, self.metrics)
+
     def grid(self, scenario_id: str):
         """The saved pandapower grid of a scenario (needs a results folder)."""
         from mpvbench.simulate.grids import load_grid
@@ -696,6 +738,7 @@ _RUN_DIR = ".run"  # the unfinished run inside a results folder
 _RESULT_ENTRIES = (
     "scenarios.parquet",
     "metrics.parquet",
+    "summary.parquet",
     *(f"{n}.parquet" for n in TABLE_SCHEMAS),
     "study.toml",
     "run.json",
@@ -898,6 +941,11 @@ def _assemble(
             metrics.append(summary["metrics"])
         pd.DataFrame(rows).to_parquet(final / "scenarios.parquet", index=False)
         pd.DataFrame(metrics).to_parquet(final / "metrics.parquet", index=False)
+        if config.repeats > 1:
+            from mpvbench.simulate.summary import point_summary
+
+            spread = point_summary(config, pd.DataFrame(rows), pd.DataFrame(metrics))
+            spread.to_parquet(final / "summary.parquet", index=False)
         if config.outputs == "all":
             (final / "grids").mkdir()
             for cfg in configs:
@@ -1079,6 +1127,9 @@ def run_study(
     configs = config.scenarios()
     for grid in sorted({c.grid for c in configs}):
         check_grid(grid)
+    from mpvbench.simulate.feeder import check_study_configs
+
+    check_study_configs(configs)  # slack, buses, radial feeders, options the grid allows
     opened = _open_store(store)
     identity = _identity_doc(config, opened)
     if out is None:
