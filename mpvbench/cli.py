@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import importlib
 import sys
+from typing import TYPE_CHECKING
 
 import click
 
 from mpvbench import __version__
 from mpvbench.errors import MpvbenchError
+
+if TYPE_CHECKING:
+    from click.shell_completion import CompletionItem
 
 #: command name -> "module:attribute" of its click command
 _COMMANDS = {
@@ -30,6 +34,25 @@ _COMMANDS = {
     "export": "mpvbench.releases.cli:export_command",
 }
 
+#: command name -> its short help, as the command itself gives it (``get_short_help_str``);
+#: ``mpvbench --help`` and shell completion list the commands from here without importing them
+#: (tests/test_cli_startup.py keeps the two equal)
+_SHORT_HELP = {
+    "diff": "Show what changed from STORE_A to STORE_B: systems, months, values, shifted rows.",
+    "download": "Download an MPVBench release into OUT_DIR, every file checked against its sha256.",
+    "export": "Export the store's profiles and systems as a Frictionless data package.",
+    "hosting-capacity": (
+        "The largest MPV concentration (or inverter / module power) before each grid limit."
+    ),
+    "ingest": "Read smart-plug logs and MPVBench releases under RAW_PATH into the store.",
+    "profiles": "Build 15-minute, gap-filled generation profiles into the store.",
+    "query": "Run read-only SQL over the store's DuckDB views.",
+    "report": "Write an HTML report (figures as embedded PNG) of a results folder, or compare two.",
+    "sample": "Write a synthetic raw dataset with injected faults and an answer key.",
+    "simulate": "Run a grid-impact study and write its results folder.",
+    "validate": "Check every table's schema and every system's data quality.",
+}
+
 
 class _LazyGroup(click.Group):
     def list_commands(self, ctx: click.Context) -> list[str]:
@@ -41,6 +64,22 @@ class _LazyGroup(click.Group):
             return None
         module_name, attr = target.split(":")
         return getattr(importlib.import_module(module_name), attr)
+
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        # click's own version imports every command to read its short help
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, _SHORT_HELP[name]) for name in self.list_commands(ctx)])
+
+    def shell_complete(self, ctx: click.Context, incomplete: str) -> list[CompletionItem]:
+        from click.shell_completion import CompletionItem
+
+        items = [
+            CompletionItem(name, help=_SHORT_HELP[name])
+            for name in self.list_commands(ctx)
+            if name.startswith(incomplete)
+        ]
+        # the group's own options; click.Command.shell_complete, not Group's (no imports)
+        return items + click.Command.shell_complete(self, ctx, incomplete)
 
     def invoke(self, ctx: click.Context):
         try:

@@ -29,21 +29,8 @@ Every interval of every system gets a ``source``:
 
 from __future__ import annotations
 
-from mpvbench.profiles._build import (
-    CHUNK_DAYS,
-    EXCLUDING_CHECKS,
-    INVALIDATING_CHECKS,
-    ProfileBuild,
-    SystemIntervals,
-    build_profiles,
-    fill_systems,
-    parse_resolution,
-    profiles_from_frames,
-    resample_system,
-)
-from mpvbench.profiles._fill import MAX_SELF_FILL_S, SHORT_GAP_S, Sibling, fill_gaps
-from mpvbench.profiles._potential import PotentialSystem, potential_ac_w
-from mpvbench.profiles._resample import max_span_s, resample_spans
+import importlib
+from typing import Any
 
 __all__ = [
     "CHUNK_DAYS",
@@ -66,6 +53,28 @@ __all__ = [
     "resample_spans",
     "resample_system",
 ]
+
+#: public name -> module that defines it, imported on first access (with pvlib, pandas)
+_LAZY = {
+    "CHUNK_DAYS": "mpvbench.profiles._build",
+    "EXCLUDING_CHECKS": "mpvbench.profiles._build",
+    "INVALIDATING_CHECKS": "mpvbench.profiles._build",
+    "ProfileBuild": "mpvbench.profiles._build",
+    "SystemIntervals": "mpvbench.profiles._build",
+    "build_profiles": "mpvbench.profiles._build",
+    "fill_systems": "mpvbench.profiles._build",
+    "parse_resolution": "mpvbench.profiles._build",
+    "profiles_from_frames": "mpvbench.profiles._build",
+    "resample_system": "mpvbench.profiles._build",
+    "MAX_SELF_FILL_S": "mpvbench.profiles._fill",
+    "SHORT_GAP_S": "mpvbench.profiles._fill",
+    "Sibling": "mpvbench.profiles._fill",
+    "fill_gaps": "mpvbench.profiles._fill",
+    "PotentialSystem": "mpvbench.profiles._potential",
+    "potential_ac_w": "mpvbench.profiles._potential",
+    "max_span_s": "mpvbench.profiles._resample",
+    "resample_spans": "mpvbench.profiles._resample",
+}
 
 
 def export_profiles(store, path, *, system_ids=None, start=None, end=None) -> int:
@@ -93,3 +102,16 @@ def export_profiles(store, path, *, system_ids=None, start=None, end=None) -> in
         out["ts"] = out["ts"].dt.strftime("%Y-%m-%dT%H:%M:%SZ")
         out.to_csv(path, index=False)
     return len(df)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'mpvbench.profiles' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

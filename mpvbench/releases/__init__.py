@@ -24,16 +24,6 @@ from mpvbench.releases._manifest import (
     sha256_file,
     write_manifest,
 )
-from mpvbench.releases._match import (
-    RELEASES,
-    FileMatch,
-    ReleaseMatch,
-    identify_release,
-    match_files,
-    match_release,
-    provenance,
-    releases_table,
-)
 
 __all__ = [
     "DEFAULT_URL",
@@ -63,6 +53,14 @@ __all__ = [
 ]
 
 _LAZY = {
+    "RELEASES": "mpvbench.releases._match",
+    "FileMatch": "mpvbench.releases._match",
+    "ReleaseMatch": "mpvbench.releases._match",
+    "identify_release": "mpvbench.releases._match",
+    "match_files": "mpvbench.releases._match",
+    "match_release": "mpvbench.releases._match",
+    "provenance": "mpvbench.releases._match",
+    "releases_table": "mpvbench.releases._match",
     "download": "mpvbench.releases._download",
     "DownloadReport": "mpvbench.releases._download",
     "FileResult": "mpvbench.releases._download",
@@ -73,9 +71,13 @@ _LAZY = {
 
 
 def __getattr__(name: str) -> Any:
-    # download, diff and export pull in urllib, duckdb and pandas; import them on first use
+    # matching, download, diff and export pull in pyarrow, urllib, duckdb and pandas: first use
     if name in _LAZY:
         import importlib
 
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'mpvbench.releases' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -11,8 +11,29 @@ losses) pass or fail against the scenario's beta = 0 baseline, and where and whe
 
 from __future__ import annotations
 
-from mpvbench.report.compare import build_comparison
-from mpvbench.report.headline import CRITERIA, headline
-from mpvbench.report.html import REPORT_FILE, build_report
+import importlib
+from typing import Any
 
 __all__ = ["build_report", "build_comparison", "headline", "CRITERIA", "REPORT_FILE"]
+
+#: public name -> module that defines it, imported on first access (with pandas, matplotlib)
+_LAZY = {
+    "build_comparison": "mpvbench.report.compare",
+    "CRITERIA": "mpvbench.report.headline",
+    "headline": "mpvbench.report.headline",
+    "REPORT_FILE": "mpvbench.report.html",
+    "build_report": "mpvbench.report.html",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'mpvbench.report' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

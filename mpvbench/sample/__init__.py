@@ -12,11 +12,20 @@ injected fault and the exact accounting of each file.
 
 from __future__ import annotations
 
+import importlib
 from os import PathLike
+from typing import TYPE_CHECKING, Any
 
-from mpvbench.sample._generate import ANSWER_KEY, SampleSummary
+if TYPE_CHECKING:
+    from mpvbench.sample._generate import SampleSummary
 
 __all__ = ["generate_sample", "SampleSummary", "ANSWER_KEY"]
+
+#: public name -> module that defines it, imported on first access (with pvlib, scipy)
+_LAZY = {
+    "ANSWER_KEY": "mpvbench.sample._generate",
+    "SampleSummary": "mpvbench.sample._generate",
+}
 
 
 def generate_sample(
@@ -58,3 +67,16 @@ def generate_sample(
     from mpvbench.sample._generate import generate
 
     return generate(out_dir, seed=seed, start=start, days=days, overwrite=overwrite)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'mpvbench.sample' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

@@ -7,29 +7,14 @@
 >>> hc = sim.hosting_capacity("1-LV-rural2--2-sw", placements=10)   # doctest: +SKIP
 >>> hc.summary()                                            # doctest: +SKIP
 
-The configuration classes load without pandapower; the rest is imported on first use.
+Every name is imported on first use, so that ``import mpvbench.simulate`` (and the CLI's ``-h``)
+loads neither numba nor pandapower.
 """
 
 from __future__ import annotations
 
 import importlib
 from typing import Any
-
-from mpvbench.errors import PowerFlowNotConverged
-from mpvbench.simulate._numba_cache import ensure_cache_dir
-from mpvbench.simulate.config import (
-    BatteriesConfig,
-    BesConfig,
-    LoadsConfig,
-    NoiseConfig,
-    PvConfig,
-    QControlConfig,
-    ScenarioConfig,
-    StudyConfig,
-    load_study,
-)
-
-ensure_cache_dir()  # before any numba kernel of the package is defined
 
 __all__ = [
     "run_study",
@@ -62,6 +47,16 @@ __all__ = [
 
 #: public name -> module that defines it (imported on first access)
 _LAZY = {
+    "PowerFlowNotConverged": "mpvbench.errors",
+    "load_study": "mpvbench.simulate.config",
+    "StudyConfig": "mpvbench.simulate.config",
+    "ScenarioConfig": "mpvbench.simulate.config",
+    "QControlConfig": "mpvbench.simulate.config",
+    "BesConfig": "mpvbench.simulate.config",
+    "NoiseConfig": "mpvbench.simulate.config",
+    "LoadsConfig": "mpvbench.simulate.config",
+    "PvConfig": "mpvbench.simulate.config",
+    "BatteriesConfig": "mpvbench.simulate.config",
     "run_study": "mpvbench.simulate.study",
     "open_results": "mpvbench.simulate.study",
     "StudyResult": "mpvbench.simulate.study",

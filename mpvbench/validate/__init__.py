@@ -11,9 +11,8 @@ to the store's ``flags`` table, one row per period (``check`` is one of :data:`C
 
 from __future__ import annotations
 
-from mpvbench.validate.checks import CHECKS, SystemInfo, Thresholds
-from mpvbench.validate.run import ValidationReport, check_schemas, load_config, validate_store
-from mpvbench.validate.schemas import RESULT_SCHEMAS, SCHEMAS, validate_frame
+import importlib
+from typing import Any
 
 __all__ = [
     "CHECKS",
@@ -27,3 +26,30 @@ __all__ = [
     "validate_frame",
     "validate_store",
 ]
+
+#: public name -> module that defines it, imported on first access (with pandera, pvlib)
+_LAZY = {
+    "CHECKS": "mpvbench.validate.checks",
+    "SystemInfo": "mpvbench.validate.checks",
+    "Thresholds": "mpvbench.validate.checks",
+    "ValidationReport": "mpvbench.validate.run",
+    "check_schemas": "mpvbench.validate.run",
+    "load_config": "mpvbench.validate.run",
+    "validate_store": "mpvbench.validate.run",
+    "RESULT_SCHEMAS": "mpvbench.validate.schemas",
+    "SCHEMAS": "mpvbench.validate.schemas",
+    "validate_frame": "mpvbench.validate.schemas",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'mpvbench.validate' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
