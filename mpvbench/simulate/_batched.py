@@ -32,6 +32,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from mpvbench.errors import ConfigError
+from mpvbench.simulate._numba_cache import njit
 
 __all__ = ["NetworkModel", "build_model", "solve_steps", "solve_qv_model", "branch_results"]
 
@@ -306,7 +307,7 @@ def _split_factors(lu_l: sp.csc_matrix, lu_u: sp.csc_matrix):
     )
 
 
-@numba.njit(cache=True, inline="always")
+@njit(inline="always")
 def _lu_solve(b, x, y, l_ptr, l_idx, l_val, u_ptr, u_idx, u_val, u_dinv, perm_r, perm_c):
     """x = A^-1 b with Pr A Pc = L U (strict CSC triangles, L unit diagonal, 1/diag(U))."""
     n = b.shape[0]
@@ -325,7 +326,7 @@ def _lu_solve(b, x, y, l_ptr, l_idx, l_val, u_ptr, u_idx, u_val, u_dinv, perm_r,
         x[i] = y[perm_c[i]]
 
 
-@numba.njit(cache=True, inline="always")
+@njit(inline="always")
 def _qv_point(vm, qm, cap, v1, v2, v3, v4):
     """Q(V) characteristic at ``vm`` clipped to the capability limit ``cap`` [pu]."""
     if vm <= v1:
@@ -349,7 +350,7 @@ def _qv_point(vm, qm, cap, v1, v2, v3, v4):
 _QV_DIRECT_ATTEMPTS = 4
 
 
-@numba.njit(cache=True, inline="always")
+@njit(inline="always")
 def _qv_sweep(a_off, kmat, vmag, q, p, q_max, q_cap, v1, v2, v3, v4, pattern):
     """One Gauss-Seidel sweep of :func:`solve_qv_model`; returns the largest change of q.
 
@@ -393,7 +394,7 @@ def _qv_sweep(a_off, kmat, vmag, q, p, q_max, q_cap, v1, v2, v3, v4, pattern):
     return change
 
 
-@numba.njit(cache=True)
+@njit()
 def _qv_direct(a_off, kmat, vmag, q, p, q_max, v1, v2, v3, v4, pattern, idx, mat, rhs):
     """Solve the Q(V) model exactly for the inverters on a droop, the others held where they are.
 
@@ -464,7 +465,7 @@ def _qv_direct(a_off, kmat, vmag, q, p, q_max, v1, v2, v3, v4, pattern, idx, mat
     return True
 
 
-@numba.njit(cache=True)
+@njit()
 def _solve_qv_work(
     a_off,
     kmat,
@@ -497,7 +498,7 @@ def _solve_qv_work(
     return max_sweeps
 
 
-@numba.njit(cache=True)
+@njit()
 def solve_qv_model(a_off, kmat, vmag, q, q_max, q_cap, v1, v2, v3, v4, tol, max_sweeps):
     """Solve ``q_c = f_c(a_c + sum_j kmat[c, j] q_j / vmag[j])`` for all c, in place in ``q``.
 
@@ -539,7 +540,7 @@ def solve_qv_model(a_off, kmat, vmag, q, q_max, q_cap, v1, v2, v3, v4, tol, max_
     )
 
 
-@numba.njit(cache=True)
+@njit()
 def _solve_block(
     s_base,  # (T, n_pq) complex, constant injections [pu]
     w,  # (n_pq,)
@@ -681,7 +682,7 @@ def _solve_block(
 
 # Threads pay off only for long horizons (starting them costs milliseconds on a busy machine, a
 # 15-bus step costs microseconds): short horizons call the block solver directly.
-@numba.njit(cache=True, parallel=True)
+@njit(parallel=True)
 def _solve_parallel(
     s_base,
     w,

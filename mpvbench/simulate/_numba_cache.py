@@ -6,10 +6,18 @@ installation and home, a ``NUMBA_CACHE_DIR`` that is not a usable folder), compi
 function fails. :func:`ensure_cache_dir` checks this once, before the kernels are defined, and
 falls back to a fresh temporary folder, announced with a warning (the kernels are then compiled
 once per process).
+
+numba keys each cache entry by the kernel's source file (modification time and size), its own
+version and the CPU, so an entry from another numba version or an edited module is simply
+compiled again. A damaged entry (a truncated or overwritten index or data file, e.g. from a
+process killed while writing on a file system without atomic rename) makes numba's loader raise
+instead. :func:`njit` defines the package's kernels with a cache that drops such an entry with a
+warning and compiles the kernel again, rewriting the entry.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import tempfile
@@ -18,6 +26,51 @@ from pathlib import Path
 logger = logging.getLogger(__name__)
 
 _checked: str | None = None
+
+
+def njit(**options):
+    """``numba.njit(cache=True, **options)`` with a cache that rebuilds a damaged entry.
+
+    Use it like ``numba.njit``: ``@njit(parallel=True)``. The cache folder is checked
+    (:func:`ensure_cache_dir`) before the first kernel is defined.
+    """
+    import numba
+
+    ensure_cache_dir()
+    cache_class = _rebuilding_cache_class()
+
+    def decorate(func):
+        dispatcher = numba.njit(cache=True, **options)(func)
+        dispatcher._cache = cache_class(dispatcher.py_func)  # what enable_caching() sets
+        return dispatcher
+
+    return decorate
+
+
+@functools.cache
+def _rebuilding_cache_class():
+    from numba.core.caching import FunctionCache
+
+    class RebuildingCache(FunctionCache):
+        """numba's cache of one function; an entry it cannot read is removed, not raised on."""
+
+        def load_overload(self, sig, target_context):
+            try:
+                return super().load_overload(sig, target_context)
+            except Exception as exc:  # noqa: BLE001 - any unreadable entry is rebuilt
+                index = Path(self._cache_file._index_path)
+                logger.warning(
+                    "numba cache entry %s cannot be read (%s: %s); compiling %s again",
+                    index,
+                    type(exc).__name__,
+                    exc,
+                    self._name,
+                )
+                for stale in index.parent.glob(f"{index.stem}.*"):
+                    stale.unlink(missing_ok=True)  # the index and its data files
+                return None
+
+    return RebuildingCache
 
 
 def _writable_dir(path: Path) -> bool:

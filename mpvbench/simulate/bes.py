@@ -44,10 +44,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 import pandas as pd
 
+from mpvbench.simulate._numba_cache import njit
 from mpvbench.simulate.config import BesConfig
 
 __all__ = [
@@ -170,7 +170,7 @@ def draw_bes_params(storage: pd.DataFrame, cfg: BesConfig, rng: np.random.Genera
     )
 
 
-@numba.njit(cache=True)
+@njit()
 def _dispatch_kernel(
     p_res, group, n_groups, allow_cha, allow_dis, p_cha_max, p_dis_max, e_lo, e_hi, eta_cha,
     eta_dis, e_self, e0, dt_h,
