@@ -24,6 +24,9 @@ READINGS = pa.schema(
         pa.field(
             "interval_s", pa.float64()
         ),  # averaging period [s]; null for instantaneous samples
+        pa.field(
+            "n_samples", pa.int64()
+        ),  # polled samples combined into the reading (one device interval); null: one raw row
         pa.field("source_format", pa.string(), nullable=False),
         pa.field("source_file", pa.string(), nullable=False),
         pa.field("source_row", pa.int64(), nullable=False),  # 1-based line number in the raw file
@@ -31,7 +34,8 @@ READINGS = pa.schema(
     ]
 )
 
-#: Columns a reader produces; the pipeline adds source_format, source_file and ingest_id.
+#: Columns a reader produces; the pipeline adds source_format, source_file and ingest_id, and
+#: ``n_samples`` where a reader of polled devices does not give it (null).
 READER_COLUMNS = ["system_id", "ts", "p_w", "e_wh", "temp_c", "interval_s", "source_row"]
 
 #: Rejected rows, with the raw text and the reason.
@@ -71,6 +75,8 @@ INGESTS = pa.schema(
         pa.field("rows_duplicate", pa.int64(), nullable=False),
         pa.field("rows_joined", pa.int64(), nullable=False),  # accepted onto another file's rows
         pa.field("rows_skipped", pa.int64()),  # not-data rows by the reader's rule (null: 0)
+        # accepted as further samples of another row's device interval (null: 0)
+        pa.field("rows_combined", pa.int64()),
         pa.field(
             "status", pa.string(), nullable=False
         ),  # ok | partial (last line held back) | failed | skipped
@@ -112,7 +118,7 @@ FLAGS = pa.schema(
         pa.field("start", UTC_TS, nullable=False),  # first flagged reading
         pa.field("end", UTC_TS, nullable=False),  # last flagged reading (inclusive)
         pa.field("check", pa.string(), nullable=False),  # outage, stuck, spike, ...
-        pa.field("severity", pa.string(), nullable=False),  # error | warning
+        pa.field("severity", pa.string(), nullable=False),  # error | warning | info
         pa.field("detail", pa.string()),
         pa.field("n_readings", pa.int64(), nullable=False),  # flagged readings in the period
         pa.field("validation_id", pa.string(), nullable=False),
@@ -140,7 +146,7 @@ VALIDATIONS = pa.schema(
         pa.field("started_at", UTC_TS, nullable=False),
         pa.field("system_id", pa.string()),  # null for a table-level (schema) check
         pa.field("check", pa.string(), nullable=False),  # outage, ..., or schema:<table>
-        pa.field("severity", pa.string(), nullable=False),  # error | warning
+        pa.field("severity", pa.string(), nullable=False),  # error | warning | info
         pa.field("n_readings", pa.int64(), nullable=False),  # readings (rows) checked
         pa.field("n_flagged", pa.int64(), nullable=False),  # readings (rows) flagged
         pa.field("share_flagged", pa.float64(), nullable=False),  # n_flagged / n_readings [0-1]

@@ -24,6 +24,7 @@ _COMMANDS = {
     "sample": "mpvbench.sample.cli:sample_command",
     "ingest": "mpvbench.ingest.cli:ingest_command",
     "query": "mpvbench.store.cli:query_command",
+    "check": "mpvbench.store.cli:check_command",
     "profiles": "mpvbench.profiles.cli:profiles_command",
     "simulate": "mpvbench.simulate.cli:simulate_command",
     "hosting-capacity": "mpvbench.simulate.hosting_cli:hosting_capacity_command",
@@ -38,6 +39,7 @@ _COMMANDS = {
 #: ``mpvbench --help`` and shell completion list the commands from here without importing them
 #: (tests/test_cli_startup.py keeps the two equal)
 _SHORT_HELP = {
+    "check": "Verify every committed file of the store against its manifest.",
     "diff": "Show what changed from STORE_A to STORE_B: systems, months, values, shifted rows.",
     "download": "Download an MPVBench release into OUT_DIR, every file checked against its sha256.",
     "export": "Export the store's profiles and systems as a Frictionless data package.",

@@ -15,6 +15,10 @@ Results folder
     of store steps filled from SimBench profiles (``mpv_fallback_steps``, summed over zones).
 ``metrics.parquet``
     One row per scenario, the columns of :mod:`mpvbench.simulate.metrics`.
+``summary.parquet``
+    Only with ``repeats`` > 1: per sweep point and metric the spread over the repetitions
+    (``point``, the swept parameters, ``metric, n, mean, std, min, p5, p50, p95, max``;
+    :mod:`mpvbench.simulate.summary`).
 ``bus.parquet``
     ``scenario_id, step, ts, bus, vm_pu, va_degree, zone`` for every bus and step.
 ``line.parquet``
@@ -366,15 +370,23 @@ def _empty_frame(schema: pa.Schema) -> pd.DataFrame:
     return schema.empty_table().to_pandas()
 
 
-def _open_store(store: Any) -> Any:
-    if store is None or not isinstance(store, (str, os.PathLike)):
-        return store
-    path = Path(store)
-    if not path.is_dir():
-        raise StoreError(f"store not found: {path}")
-    import mpvbench
+#: Tables a study reads from a store (checked for size, footer and columns when it opens).
+STORE_TABLES = ("profiles", "systems", "ingests", "releases")
 
-    return mpvbench.open_store(path)
+
+def _open_store(store: Any) -> Any:
+    if store is None:
+        return store
+    if isinstance(store, (str, os.PathLike)):
+        path = Path(store)
+        if not path.is_dir():
+            raise StoreError(f"store not found: {path}")
+        import mpvbench
+
+        store = mpvbench.open_store(path)
+    if hasattr(store, "require_intact") and store.exists:
+        store.require_intact(STORE_TABLES, command="simulate", full=("profiles",))
+    return store
 
 
 def grid_to_json(net: Any) -> str:
@@ -637,6 +649,23 @@ class StudyResult:
     def zones(self) -> pd.DataFrame:
         return self.table("zones")
 
+    def summary(self) -> pd.DataFrame:
+        """The Monte Carlo spread of every metric per sweep point (``summary.parquet``).
+
+        Returns
+        -------
+        DataFrame
+            One row per sweep point and metric: ``point``, the swept parameters, ``metric``,
+            ``n``, ``mean``, ``std``, ``min``, ``p5``, ``p50``, ``p95``, ``max``
+            (:func:`mpvbench.simulate.summary.point_summary`; computed from the metrics when the
+            folder has no ``summary.parquet``, e.g. a study with ``repeats = 1``).
+        """
+        from mpvbench.simulate.summary import point_summary
+
+        if self.path is not None and (self.path / "summary.parquet").is_file():
+            return pd.read_parquet(self.path / "summary.parquet")
+        return point_summary(self.config, self.scenarios, self.metrics)
+
     def grid(self, scenario_id: str):
         """The saved pandapower grid of a scenario (needs a results folder)."""
         from mpvbench.simulate.grids import load_grid
@@ -667,6 +696,19 @@ class StudyResult:
             con.close()
 
 
+def read_results_table(file: Path, **kwargs: Any) -> pd.DataFrame:
+    """A Parquet table of a results folder; a damaged file is an error naming it (and how to
+    write it again), never a traceback."""
+    try:
+        return pd.read_parquet(file, **kwargs)
+    except (pa.ArrowException, OSError, ValueError) as exc:
+        reason = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+        raise MpvbenchError(
+            f"{file}: damaged, cannot be read ({reason}); run the study again into a new "
+            f"folder (`mpvbench simulate {file.parent / 'study.toml'} --out NEW_FOLDER`)"
+        ) from None
+
+
 def open_results(path: str | os.PathLike[str]) -> StudyResult:
     """Open an existing results folder written by :func:`run_study`."""
     path = Path(path)
@@ -675,11 +717,16 @@ def open_results(path: str | os.PathLike[str]) -> StudyResult:
             raise MpvbenchError(f"{path} is not a results folder: {name} is missing")
     identity = {}
     if (path / "run.json").is_file():
-        identity = json.loads((path / "run.json").read_text(encoding="utf-8"))
+        try:
+            identity = json.loads((path / "run.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError, UnicodeError) as exc:
+            raise MpvbenchError(f"{path / 'run.json'}: damaged, not JSON ({exc})") from None
+        if not isinstance(identity, dict):
+            raise MpvbenchError(f"{path / 'run.json'}: damaged, not a JSON object")
     return StudyResult(
         config=load_study(path / "study.toml"),
-        scenarios=pd.read_parquet(path / "scenarios.parquet"),
-        metrics=pd.read_parquet(path / "metrics.parquet"),
+        scenarios=read_results_table(path / "scenarios.parquet"),
+        metrics=read_results_table(path / "metrics.parquet"),
         path=path,
         identity=identity,
     )
@@ -691,6 +738,7 @@ _RUN_DIR = ".run"  # the unfinished run inside a results folder
 _RESULT_ENTRIES = (
     "scenarios.parquet",
     "metrics.parquet",
+    "summary.parquet",
     *(f"{n}.parquet" for n in TABLE_SCHEMAS),
     "study.toml",
     "run.json",
@@ -893,6 +941,11 @@ def _assemble(
             metrics.append(summary["metrics"])
         pd.DataFrame(rows).to_parquet(final / "scenarios.parquet", index=False)
         pd.DataFrame(metrics).to_parquet(final / "metrics.parquet", index=False)
+        if config.repeats > 1:
+            from mpvbench.simulate.summary import point_summary
+
+            spread = point_summary(config, pd.DataFrame(rows), pd.DataFrame(metrics))
+            spread.to_parquet(final / "summary.parquet", index=False)
         if config.outputs == "all":
             (final / "grids").mkdir()
             for cfg in configs:

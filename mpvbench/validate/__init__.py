@@ -4,9 +4,11 @@
 >>> report = validate_store("mpvbench-store")          # doctest: +SKIP
 >>> report.ok                                           # doctest: +SKIP
 
-The checks (:mod:`mpvbench.validate.checks`) return boolean masks aligned to the readings and
-never modify them; :func:`validate_store` merges each mask into flagged periods and writes them
-to the store's ``flags`` table, one row per period (``check`` is one of :data:`CHECKS`).
+The checks (:mod:`mpvbench.validate.checks`, :mod:`mpvbench.validate.clipping`,
+:mod:`mpvbench.validate.counter`) return boolean masks aligned to the readings and never modify
+them; :func:`validate_store` merges each mask into flagged periods and writes them to the
+store's ``flags`` table, one row per period (``check`` is one of :data:`CHECKS`; severity
+``info`` for :data:`INFO_CHECKS`, whose readings stay as measured).
 """
 
 from __future__ import annotations
@@ -16,6 +18,10 @@ from typing import Any
 
 __all__ = [
     "CHECKS",
+    "EXCLUDING_CHECKS",
+    "INFO_CHECKS",
+    "INVALIDATING_CHECKS",
+    "METADATA_CHECKS",
     "SCHEMAS",
     "RESULT_SCHEMAS",
     "SystemInfo",
@@ -30,6 +36,10 @@ __all__ = [
 #: public name -> module that defines it, imported on first access (with pandera, pvlib)
 _LAZY = {
     "CHECKS": "mpvbench.validate.checks",
+    "EXCLUDING_CHECKS": "mpvbench.validate.checks",
+    "INFO_CHECKS": "mpvbench.validate.checks",
+    "INVALIDATING_CHECKS": "mpvbench.validate.checks",
+    "METADATA_CHECKS": "mpvbench.validate.checks",
     "SystemInfo": "mpvbench.validate.checks",
     "Thresholds": "mpvbench.validate.checks",
     "ValidationReport": "mpvbench.validate.run",

@@ -13,6 +13,7 @@ from click.testing import CliRunner
 
 import mpvbench
 from mpvbench.cli import cli
+from tests.validate.conftest import record_rewrite
 
 
 def _run(*args):
@@ -80,6 +81,7 @@ def test_planted_schema_violation_exits_1_naming_table_column_rows(store_copy):
     i = table.schema.get_field_index("temp_c")
     table = table.set_column(i, table.schema.field(i), pa.array(temp))
     pq.write_table(table, path)
+    record_rewrite(store, path)
     result = _run("--store", str(store.path))
     assert result.exit_code == 1
     rel = path.relative_to(store.path.resolve()).as_posix()
@@ -101,6 +103,7 @@ def test_a_file_with_a_wrong_column_type(store_copy):
     i = table.schema.get_field_index("tilt_deg")
     text = pa.array([str(v) for v in table.column("tilt_deg").to_pylist()])
     pq.write_table(table.set_column(i, "tilt_deg", text), path)
+    record_rewrite(store, path)
     result = _run("--store", str(store.path), "--json")
     assert result.exit_code == 1
     errors = json.loads(result.stdout)["schema"]["errors"]
@@ -135,3 +138,33 @@ def test_config_thresholds_change_the_findings(store_copy, tmp_path):
     doc = json.loads(_run("--store", str(store.path), "--json").stdout)
     assert doc["systems"]["ka-mystrom"]["checks"]["stuck"]["n_flagged"] > 0
     assert np.isclose(doc["thresholds"]["stuck_min_duration_s"], 1800.0)
+
+
+def test_the_table_ends_with_a_line_per_system_a_user_can_trust(store_copy):
+    """Times carry their zone, metadata findings are findings (no "100 % of readings"), and
+    every system has its line; the meter wired the other way gets warnings with the hint."""
+    store, key = store_copy
+    out = _run("--store", str(store.path)).stdout
+    assert "(times in UTC)" in out
+    flagged = [x for x in out.splitlines() if x.startswith(("ka-shelly2 ", "pf-shelly1 "))]
+    assert flagged and all(x.count(" UTC") == 2 for x in flagged if " .. " in x)
+    for line in out.splitlines():
+        if "orientation_mismatch" in line or "rating_mismatch" in line:
+            assert "100.0%" not in line, line
+    findings = out.split("metadata findings")[1].split("per system:")[0]
+    assert "pf-tasmota: orientation_mismatch: production's shape fits" in findings
+    assert "ka-mystrom: rating_mismatch: observed peak" in findings
+    lines = out.split("per system:")[1].splitlines()
+    for sid in key["systems"]:
+        (line,) = [x for x in lines if x.startswith(f"{sid}: ")]
+        assert "readings" in line and "rejected at ingest" in line and "in doubt" in line
+    (counter,) = [x for x in lines if x.startswith("pf-tasmota: ")]
+    assert "from power" in counter and "from the counter" in counter
+    warnings = [x.strip() for x in lines if x.strip().startswith("WARNING ka-plusplug:")]
+    assert any("no measured energy" in w and "inverted_sign" in w for w in warnings)
+    assert any("set invert_power = true under [systems.ka-plusplug]" in w for w in warnings)
+    doc = json.loads(_run("--store", str(store.path), "--json").stdout)
+    summary = doc["systems"]["ka-plusplug"]["summary"]
+    assert (
+        summary["warnings"] and summary["readings"] == doc["systems"]["ka-plusplug"]["n_readings"]
+    )

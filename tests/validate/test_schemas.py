@@ -67,6 +67,7 @@ def _readings(n: int = 6) -> pd.DataFrame:
             "e_wh": pa.array([None] * n, pa.float64()),
             "temp_c": np.full(n, 20.0),
             "interval_s": pa.array([None] * n, pa.float64()),
+            "n_samples": pa.array([None] * n, pa.int64()),
             "source_format": pa.array(["x"] * n).dictionary_encode(),
             "source_file": pa.array(["f.csv"] * n).dictionary_encode(),
             "source_row": pa.array(range(2, n + 2), pa.int64()),
@@ -123,5 +124,5 @@ def test_flags_severity_and_order_checked():
         schema=_schema.FLAGS,
     )
     found = {(f.column, f.check): f.rows for f in validate_frame("flags", arrow_to_pandas(table))}
-    assert found[("severity", "isin(['error', 'warning'])")] == (1,)
+    assert found[("severity", "isin(['error', 'warning', 'info'])")] == (1,)
     assert found[("start, end", "start_le_end")] == (1,)
