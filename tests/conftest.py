@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_RELEASE = REPO.parent / "shared" / "datasets" / "mpvbench-2024-08" / "data"
+
+# The grid cache of the test run (inherited by every subprocess and worker): never the user's.
+os.environ["MPVBENCH_CACHE_DIR"] = tempfile.mkdtemp(prefix="mpvbench-test-cache-")
+atexit.register(shutil.rmtree, os.environ["MPVBENCH_CACHE_DIR"], ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -102,6 +102,16 @@ def is_simbench_code(name: str) -> bool:
 
 @functools.cache
 def _simbench_net(code: str) -> pandapowerNet:
+    """The SimBench grid ``code`` with taps in force: from the on-disk cache once per machine
+    (:mod:`mpvbench.simulate._grid_cache`), then kept in memory for the process."""
+    from mpvbench.simulate._grid_cache import cached_net
+
+    return cached_net({"simbench": code}, lambda: read_simbench_net(code))
+
+
+def read_simbench_net(code: str) -> pandapowerNet:
+    """``simbench.get_simbench_net(code)`` with taps in force and canonical column order
+    (what :func:`load_grid` returns for ``code``, read afresh without any cache)."""
     import simbench
 
     net = simbench.get_simbench_net(code)
