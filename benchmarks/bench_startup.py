@@ -6,6 +6,8 @@ wall time of a fresh process (median of --runs runs) and its peak RSS, beside tw
 in the same run: ``python -c pass`` (the interpreter alone) and ``python -c "import pandas"``
 (the cheapest process that touches the data stack). Ratios are to those floors. Then the import
 time of each command's module (``-X importtime``'s cumulative figure, median of 3 processes).
+Last, ``load_grid`` of a SimBench grid in a fresh process with an empty grid cache (cold: simbench's
+CSV files) and with the entry that run left (warm), pandapower and simbench imported beforehand.
 
 Run: ``.venv/bin/python benchmarks/bench_startup.py [--runs 5]``.
 """
@@ -72,9 +74,33 @@ def import_time_s(module: str, env: dict, repeats: int = 3) -> float:
     return statistics.median(figures)
 
 
+_LOAD_GRID = """
+import time, warnings
+warnings.filterwarnings("ignore")
+import pandapower, simbench, pyarrow.parquet
+from mpvbench.simulate.grids import load_grid
+t0 = time.perf_counter()
+load_grid({code!r})
+print(time.perf_counter() - t0)
+"""
+
+
+def load_grid_s(code: str, env: dict) -> float:
+    """Seconds of ``load_grid(code)`` in a fresh process (imports excluded)."""
+    done = subprocess.run(
+        [sys.executable, "-c", _LOAD_GRID.format(code=code)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    return float(done.stdout.split()[-1])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=5, help="processes per figure (median)")
+    parser.add_argument("--grid", default="1-LV-rural1--2-sw", help="SimBench code for load_grid")
     args = parser.parse_args()
 
     from mpvbench.cli import _COMMANDS
@@ -123,6 +149,17 @@ def main() -> None:
     modules = sorted({target.split(":")[0] for target in _COMMANDS.values()})
     for module in ["mpvbench.cli", *modules]:
         print(f"  {module:<36} {import_time_s(module, env):7.3f} s")
+    grid_env = {**env, "MPVBENCH_CACHE_DIR": tempfile.mkdtemp(prefix="mpvbench-bench-cache-")}
+    try:
+        cold = load_grid_s(args.grid, grid_env)
+        warm = statistics.median(load_grid_s(args.grid, grid_env) for _ in range(3))
+    finally:
+        shutil.rmtree(grid_env["MPVBENCH_CACHE_DIR"], ignore_errors=True)
+    print(f"\nload_grid({args.grid!r}) in a fresh process, imports excluded:")
+    print(
+        f"  cold cache (simbench CSV): {cold:6.2f} s; warm cache (median of 3): {warm:6.2f} s;"
+        f" {cold / warm:.1f}x"
+    )
     print(
         f"\nload after the run {os.getloadavg()[0]:.1f}; targets on a quiet machine: "
         '--help <= 0.5 s, query "SELECT 1" <= 1 s'
