@@ -1,7 +1,8 @@
 """The ``mpvbench`` command line: a thin layer over the Python API.
 
-Each command lives next to the code it drives and is imported only when it runs, so that
-``mpvbench --help`` stays fast. Library errors (:class:`mpvbench.errors.MpvbenchError`) become a
+Each command lives next to the code it drives and is imported only when it runs; ``mpvbench
+--help`` and shell completion list the commands from a table of their short help, so that they
+import none of them (and none of numba, pandapower, pandas or DuckDB). Library errors (:class:`mpvbench.errors.MpvbenchError`) become a
 one-line ``Error: ...`` on stderr and a non-zero exit code; nobody sees a traceback.
 """
 
