@@ -19,8 +19,8 @@ __all__ = ["build_report", "build_comparison", "headline", "CRITERIA", "REPORT_F
 #: public name -> module that defines it, imported on first access (with pandas, matplotlib)
 _LAZY = {
     "build_comparison": "mpvbench.report.compare",
-    "CRITERIA": "mpvbench.report.headline",
-    "headline": "mpvbench.report.headline",
+    "CRITERIA": "mpvbench.report._headline",
+    "headline": "mpvbench.report._headline",
     "REPORT_FILE": "mpvbench.report.html",
     "build_report": "mpvbench.report.html",
 }

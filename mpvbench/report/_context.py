@@ -2,7 +2,7 @@
 
 :func:`build_context` opens the results, finds (or runs) the beta = 0 baseline, reads each
 scenario's grid (names, feeders, distances, batteries) and computes the headline rows
-(:mod:`mpvbench.report.headline`). The HTML page and :func:`mpvbench.report.headline.headline`
+(:mod:`mpvbench.report._headline`). The HTML page and :func:`mpvbench.report._headline.headline`
 are both drawn from it.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from mpvbench.errors import MpvbenchError
-from mpvbench.report.headline import GridInfo, StepTables, grid_info, read_steps, scenario_headline
+from mpvbench.report._headline import GridInfo, StepTables, grid_info, read_steps, scenario_headline
 
 __all__ = ["ReportContext", "build_context", "BASELINE_MODES"]
 

@@ -7,7 +7,7 @@ PosixPath('results/case2-qcontrol/report.html')
 What the page shows, in this order:
 
 * **the headline** (the first screen): per scenario, its MPVs (number, kWp) and batteries
-  (number, kWh, kW) and each criterion of :data:`mpvbench.report.headline.CRITERIA` - EN 50160
+  (number, kWh, kW) and each criterion of :data:`mpvbench.report._headline.CRITERIA` - EN 50160
   band, the MPVs' voltage rise against VDE-AR-N 4105's 3 %, line and transformer loading,
   reverse flow at the transformer, losses - with pass/fail, the value, where and when it binds
   (bus, line or step in local time with its zone) and the same without MPVs. The beta = 0
@@ -43,8 +43,8 @@ import pandas as pd
 
 from mpvbench.report import figures
 from mpvbench.report._context import LEGACY_COLUMNS, ReportContext, build_context
+from mpvbench.report._headline import CRITERIA
 from mpvbench.report._time import local_time, zone_label
-from mpvbench.report.headline import CRITERIA
 
 __all__ = ["build_report", "REPORT_FILE", "TABLE_COLUMNS", "COLUMN_LABELS"]
 

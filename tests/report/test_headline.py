@@ -30,7 +30,7 @@ import pandas as pd
 import pytest
 
 from mpvbench.report import build_report
-from mpvbench.report.headline import CRITERIA
+from mpvbench.report._headline import CRITERIA
 from mpvbench.simulate.baseline import BASELINE_DIR, ensure_baseline
 from mpvbench.simulate.config import QControlConfig, ScenarioConfig, StudyConfig
 from mpvbench.simulate.study import run_study
@@ -321,7 +321,7 @@ def test_feeder_profile_figure_written(planner, tmp_path):
 
 
 def test_headline_table_api_matches_the_page(planner):
-    from mpvbench.report.headline import headline
+    from mpvbench.report._headline import headline
 
     out, _ = planner
     table = headline(out, baseline="existing")

@@ -313,7 +313,7 @@ def test_voltage_axes_have_a_minimum_span():
 
 def test_feeder_distances_by_hand():
     """Bus 5 of the paper's grid: busbar 4 -> 7 -> 12 -> 14 -> 6 -> 5, the lines' lengths summed."""
-    from mpvbench.report.headline import grid_info
+    from mpvbench.report._headline import grid_info
     from mpvbench.simulate.grids import load_grid
     from mpvbench.simulate.zones import feeder_zones
 

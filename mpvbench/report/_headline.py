@@ -1,6 +1,6 @@
 """The planner's question, per scenario: does the grid meet each limit, and where does it bind?
 
->>> from mpvbench.report.headline import headline
+>>> from mpvbench.report._headline import headline
 >>> table = headline("results/demo")                   # doctest: +SKIP
 >>> table[["scenario_id", "criterion", "verdict", "value", "where"]]   # doctest: +SKIP
 
