@@ -20,7 +20,6 @@ from mpvbench.store._files import (
     MANIFEST,
     TABLE_DIRS,
     committed_files,
-    partition_dir,
     read_manifest,
     recorded_digests,
     table_files,
@@ -28,29 +27,15 @@ from mpvbench.store._files import (
 from mpvbench.store._integrity import (
     FileDigest,
     FileProblem,
-    HashingSink,
     full_check,
     quick_check,
     repair_command,
 )
 from mpvbench.store._txn import Transaction
-from mpvbench.store._views import VIEWS, create_views, sql_str, view_sql
+from mpvbench.store._views import VIEWS, create_views, sql_str
 
-__all__ = [
-    "Store",
-    "Transaction",
-    "FileDigest",
-    "FileProblem",
-    "HashingSink",
-    "INGEST_TABLES",
-    "open_store",
-    "default_store_path",
-    "partition_dir",
-    "VIEWS",
-    "view_sql",
-    "sql_str",
-    "READ_ONLY_STATEMENTS",
-]
+#: what this module defines (the package :mod:`mpvbench.store` exports it with the others)
+__all__ = ["Store", "open_store", "check_read_only", "READ_ONLY_STATEMENTS", "INGEST_TABLES"]
 
 #: Statement types that ``Store.sql`` runs: queries only. Everything else (``COPY``, ``ATTACH``,
 #: ``CREATE``, ``INSERT``, ``EXPORT``, ``SET``, ``INSTALL``/``LOAD``, ``PRAGMA``, ``CALL``) is refused.
